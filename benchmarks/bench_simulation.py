@@ -115,11 +115,10 @@ def loop_only_args(controller: str, duration: float = 500.0, dt: float = 0.01):
     opts = SimOptions()
 
     def call():
-        out = (np.empty((n + 1, 11)), np.empty((n + 1, loop.N_CTRL_LOG)), np.empty((n + 1, 2)),
-               np.zeros((n + 1, loop.N_LOG)))
         return loop.run_closed_loop(trim.state.copy(), trim.control.copy(), veh.packed, veh.packed,
                                     int(ctrl.kind), cp, cs.copy(), refs, np.zeros((0, 5)), act,
-                                    np.zeros((0, 11)), dt, opts.n_sub, opts.bounds(), *out)
+                                    np.zeros((0, 11)), dt, opts.n_sub, opts.bounds(),
+                                    loop.new_output(n + 1))
 
     return call
 

@@ -322,9 +322,9 @@ def test_derivatives_accept_lists(vehicle, cruise_trim):
 
 def _rk4(x0, u, p, dt, t_end):
     x = x0.copy()
-    work = [np.empty_like(x) for _ in range(5)]
+    tmp = np.empty_like(x)
     for _ in range(int(round(t_end / dt))):
-        dynamics.rk4_step(x, u, p, dt, *work)
+        dynamics.rk4_step(x, u, p, dt, tmp)
     return x
 
 
@@ -394,10 +394,10 @@ def test_lift_does_no_work(vehicle, cruise_trim):
     g = glider.params.g
     x = _climbing_state(cruise_trim)
     E0 = _specific_energy(x, g)
-    work = [np.empty(11) for _ in range(5)]
+    tmp = np.empty(11)
     energies, V0, h0 = [], x[X.V], x[X.h]
     for _ in range(400):  # 4 s at 10 ms
-        dynamics.rk4_step(x, cruise_trim.control, glider.packed, 0.01, *work)
+        dynamics.rk4_step(x, cruise_trim.control, glider.packed, 0.01, tmp)
         energies.append(_specific_energy(x, g))
     exchanged = abs(x[X.V] - V0) * V0  # kinetic energy traded for height
     assert exchanged > 1e4 and x[X.h] - h0 > 100.0  # a real climb happened
@@ -409,10 +409,10 @@ def test_drag_dissipates_energy(vehicle, cruise_trim):
     draggy = vehicle.with_overrides(**_zeroed(("CT_", "CM_")))
     g = draggy.params.g
     x = _climbing_state(cruise_trim)
-    work = [np.empty(11) for _ in range(5)]
+    tmp = np.empty(11)
     energies = [_specific_energy(x, g)]
     for _ in range(200):
-        dynamics.rk4_step(x, cruise_trim.control, draggy.packed, 0.01, *work)
+        dynamics.rk4_step(x, cruise_trim.control, draggy.packed, 0.01, tmp)
         energies.append(_specific_energy(x, g))
     assert np.all(np.diff(energies) < 0)
     # dE/dt = -D V / m initially

@@ -30,7 +30,7 @@ import pytest
 
 from hyperftc.errors import ConfigError, HyperftcError, ParameterError
 from hyperftc.vehicle import Vehicle, VehicleParameters
-from hyperftc.vehicle.parameters import N_PARAMS, P
+from hyperftc.vehicle.parameters import DERIVED, N_PARAMS, P
 
 # The paper, Section 4 (text) and Table 2, transcribed by hand: TOML name -> printed value.
 PAPER_SECTION_4 = {
@@ -117,10 +117,22 @@ def test_sections_group_the_names_like_the_paper():
 def test_P_indexes_pack_in_field_order(params):
     packed = params.pack()
     assert packed.dtype == np.float64 and packed.shape == (N_PARAMS,)
-    assert [m.name for m in P] == list(VehicleParameters.names())
+    names = list(VehicleParameters.names())
+    assert [m.name for m in P] == names + list(DERIVED)
     for member in P:
-        assert packed[member] == getattr(params, member.name)
+        if member.name in DERIVED:  # the reciprocal of its base parameter
+            assert packed[member] * getattr(params, DERIVED[member.name]) == pytest.approx(1.0,
+                                                                                          rel=1e-15)
+        else:
+            assert packed[member] == getattr(params, member.name)
     assert len(set(int(m) for m in P)) == N_PARAMS == max(int(m) for m in P) + 1
+
+
+def test_derived_entries_follow_overrides(params):
+    heavy = params.replace(m=2.0 * params.m, hs=0.5 * params.hs)
+    p = heavy.pack()
+    assert p[P.inv_m] == 1.0 / heavy.m and p[P.inv_hs] == 1.0 / heavy.hs
+    assert p[P.inv_Iyy] == 1.0 / params.Iyy
 
 
 def test_vehicle_default_is_the_paper(params):

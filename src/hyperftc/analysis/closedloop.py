@@ -51,12 +51,10 @@ def closed_loop_poles(controller="pid", velocity: float = 8000.0, altitude: floa
         x = z[:nx].copy()
         cs = z[nx:nx + ns].copy()
         u = z[nx + ns:].copy()
-        xs = np.zeros((2, nx))
-        us = np.zeros((2, loop.N_CTRL_LOG))
-        fs = np.zeros((2, 2))
-        logs = np.zeros((2, loop.N_LOG))
+        out = loop.new_output(2)
         loop.run_closed_loop(x, u, p, p, int(ctrl.kind), cp, cs, refs, faults, act, noise, dt,
-                             n_sub, bounds, xs, us, fs, logs)
+                             n_sub, bounds, out)
+        xs, us, _, _ = loop.split_output(out)
         return np.concatenate([xs[1], cs, us[0, [loop.C_PHI_POS, loop.C_DE_POS]]])
 
     z0 = np.concatenate([tr.state, cs0, tr.control])

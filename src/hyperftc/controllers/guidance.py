@@ -84,23 +84,24 @@ def model_state(cp, cs, x):
 
 
 @kernel(inline=True)
-def altitude_guidance(cp, cs, x, ref, G0, Ga, log):
+def altitude_guidance(cp, cs, x, ref, G0, Ga, h_dot, log):
     """Eqs. (25)-(33): the filtered pitch-rate command (Q_c, Q_c_dot).
 
     h loop (eq. 26):     gamma_c = asin((h_r_dot - K_h h_e) / V)
     gamma loop (eq. 29): alpha_c from gamma_dot = G_0 + G_a (alpha_c - alpha) with
                          gamma_dot_c - K_gamma (gamma - gamma_c); theta_c = gamma + alpha_c
     theta loop (eq. 32): Q_c = theta_c_dot - K_theta (theta - theta_c)
-    (G_0 and G_a from :func:`~hyperftc.vehicle.dynamics.control_terms`.)
+    (G_0, G_a and h_dot = V sin(gamma) from :func:`~hyperftc.vehicle.dynamics.control_terms`.)
     """
     V = x[X.V]
     gamma = x[X.gamma]
     alpha = x[X.theta] - gamma
     h_e = x[X.h] - ref[2]
-    h_e_dot = V * math.sin(gamma) - ref[3]
+    h_e_dot = h_dot - ref[3]
     s_max = cp[G.gamma_max]  # stored as sin(gamma_max)
-    s = (ref[3] - cp[G.K_h] * h_e) / V
-    s_dot = (ref[4] - cp[G.K_h] * h_e_dot) / V - s * ref[1] / V
+    inv_V = 1.0 / V
+    s = (ref[3] - cp[G.K_h] * h_e) * inv_V
+    s_dot = (ref[4] - cp[G.K_h] * h_e_dot - s * ref[1]) * inv_V
     if s > s_max:
         s = s_max
         s_dot = 0.0
@@ -108,7 +109,7 @@ def altitude_guidance(cp, cs, x, ref, G0, Ga, log):
         s = -s_max
         s_dot = 0.0
     gamma_c = math.asin(s)
-    gamma_c_dot = s_dot / math.cos(gamma_c)
+    gamma_c_dot = s_dot / math.sqrt(1.0 - s * s)  # cos(asin s), |s| <= sin(gamma_max) < 1
     alpha_c = alpha + (gamma_c_dot - cp[G.K_gamma] * (gamma - gamma_c) - G0) / Ga
     a_max = cp[G.alpha_max]
     alpha_c = min(max(alpha_c, -a_max), a_max)

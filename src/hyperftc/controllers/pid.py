@@ -98,7 +98,8 @@ def pid_step(cp, cs, pn, x, ref, u_meas, u_out, log):
     d_V = filtered_derivative(cs, S_EV, S_DV, e_V, a, dt, started)
     a_V = ref[1] - (cp[KP_V] * e_V + cp[KI_V] * cs[S_IV] + cp[KD_V] * d_V)
     xm = model_state(cp, cs, x)
-    V0, Vc, Q0, Qc, G0, Ga, de_eq = control_terms(xm, u_meas[0], cp[G.de_min], cp[G.de_max], pn)
+    V0, Vc, Q0, Qc, G0, Ga, de_eq, h_dot = control_terms(xm, u_meas[0], cp[G.de_min],
+                                                        cp[G.de_max], pn)
     phi = (a_V - V0) / Vc
     sat_hi = phi >= cp[G.phi_max]
     sat_lo = phi <= cp[G.phi_min]
@@ -107,7 +108,7 @@ def pid_step(cp, cs, pn, x, ref, u_meas, u_out, log):
     if not ((sat_hi and e_V < 0.0) or (sat_lo and e_V > 0.0)):
         cs[S_IV] = min(max(cs[S_IV] + e_V * dt, -cp[I_MAX_V]), cp[I_MAX_V])
     # altitude: guidance chain then pitch-rate loop
-    Q_c, Q_c_dot = altitude_guidance(cp, cs, xm, ref, G0, Ga, log)
+    Q_c, Q_c_dot = altitude_guidance(cp, cs, xm, ref, G0, Ga, h_dot, log)
     e_Q = x[X.Q] - Q_c
     d_Q = filtered_derivative(cs, S_EQ, S_DQ, e_Q, a, dt, started)
     a_Q = Q_c_dot - (cp[KP_Q] * e_Q + cp[KI_Q] * cs[S_IQ] + cp[KD_Q] * d_Q)
@@ -116,7 +117,7 @@ def pid_step(cp, cs, pn, x, ref, u_meas, u_out, log):
     de_lo = de <= cp[G.de_min]
     de = min(max(de, cp[G.de_min]), cp[G.de_max])
     # integrating moves delta_e by -K_I e_Q dt / Q_c: stop when that pushes into a limit
-    push = -e_Q / Qc
+    push = -e_Q * Qc  # the sign of -e_Q / Q_c
     if not ((de_hi and push > 0.0) or (de_lo and push < 0.0)):
         cs[S_IQ] = min(max(cs[S_IQ] + e_Q * dt, -cp[I_MAX_Q]), cp[I_MAX_Q])
     cs[S_STARTED] = 1.0

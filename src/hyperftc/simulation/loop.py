@@ -20,7 +20,7 @@ from hyperftc.controllers.pid import pid_step
 from hyperftc.faults.actuators import actuate
 from hyperftc.numerics import kernel
 from hyperftc.vehicle.dynamics import rk4_step
-from hyperftc.vehicle.parameters import P, X
+from hyperftc.vehicle.parameters import N_STATES, P, X
 
 #: Status codes returned by the loop.
 STATUS = {
@@ -40,6 +40,23 @@ B_ALPHA, B_H_ERR, B_V_ERR = range(3)
 # control log columns
 C_PHI_CMD, C_PHI_POS, C_PHI_APP, C_DE_CMD, C_DE_POS, C_DE_APP = range(6)
 N_CTRL_LOG = 6
+
+# the output rows: state, controls (C_PHI_CMD...), per-channel effectiveness, controller log
+O_X = 0
+O_U = O_X + N_STATES
+O_F = O_U + N_CTRL_LOG
+O_LOG = O_F + 2
+N_OUT = O_LOG + N_LOG
+
+
+def new_output(rows: int) -> np.ndarray:
+    """An output block for :func:`run_closed_loop` (its rows are written by the loop)."""
+    return np.empty((rows, N_OUT))
+
+
+def split_output(out: np.ndarray):
+    """Views ``(xs, us, fs, logs)`` of an output block: state, controls, effectiveness, log."""
+    return out[:, O_X:O_U], out[:, O_U:O_F], out[:, O_F:O_LOG], out[:, O_LOG:N_OUT]
 
 
 @kernel(inline=True)
@@ -75,19 +92,18 @@ def check_state(x, ref, p, bounds):
 
 @kernel
 def run_closed_loop(x0, u0, p, pn, kind, cp, cs, refs, faults, act, noise, dt, n_sub, bounds,
-                    xs, us, fs, logs):
-    """Simulate ``refs.shape[0] - 1`` samples; returns ``(status, n_rows)``.
+                    out):
+    """Simulate ``refs.shape[0] - 1`` samples into ``out``; returns ``(status, n_rows)``.
 
-    Row k of ``xs`` (state), ``us`` (controls, :data:`C_PHI_CMD`...), ``fs`` (per-channel
-    effectiveness) and ``logs`` (controller internals) is at t = k dt; rows beyond
+    Row k of the output block ``out`` (:func:`new_output`, ``N_OUT`` columns; split it
+    with :func:`split_output`) is at t = k dt: the state, the controls
+    (:data:`C_PHI_CMD`...), the per-channel effectiveness and the controller log.  One
+    block keeps the writes of a sample together, and one allocation per run lets the
+    allocator reuse memory from run to run instead of mapping fresh pages.  Rows beyond
     ``n_rows`` are left untouched.
     """
     x = x0.copy()
     xm = np.empty_like(x)
-    k1 = np.empty_like(x)
-    k2 = np.empty_like(x)
-    k3 = np.empty_like(x)
-    k4 = np.empty_like(x)
     tmp = np.empty_like(x)
     u_cmd = np.zeros(2)
     u_pos = np.zeros(2)
@@ -102,14 +118,12 @@ def run_closed_loop(x0, u0, p, pn, kind, cp, cs, refs, faults, act, noise, dt, n
     act_state[0] = u0[0]
     act_state[1] = u0[1]
     return _run_samples(x, p, pn, kind, cp, cs, refs, faults, act, noise, dt, n_sub, bounds,
-                        xs, us, fs, logs, xm, k1, k2, k3, k4, tmp, u_cmd, u_pos, u_app, u_meas,
-                        fstate, act_state, u_eff)
+                        out, xm, tmp, u_cmd, u_pos, u_app, u_meas, fstate, act_state, u_eff)
 
 
 @kernel(refcount=False)
 def _run_samples(x, p, pn, kind, cp, cs, refs, faults, act, noise, dt, n_sub, bounds,
-                 xs, us, fs, logs, xm, k1, k2, k3, k4, tmp, u_cmd, u_pos, u_app, u_meas,
-                 fstate, act_state, u_eff):
+                 out, xm, tmp, u_cmd, u_pos, u_app, u_meas, fstate, act_state, u_eff):
     """The sample loop of :func:`run_closed_loop`, on work arrays it allocated.
 
     Every kernel it calls is inlined, and it is compiled without reference counting
@@ -122,36 +136,38 @@ def _run_samples(x, p, pn, kind, cp, cs, refs, faults, act, noise, dt, n_sub, bo
     for k in range(n_steps + 1):
         t = k * dt
         ref = refs[k]
-        for i in range(x.shape[0]):
-            xs[k, i] = x[i]
+        row = out[k]
+        for i in range(N_STATES):
+            row[O_X + i] = x[i]
         status = check_state(x, ref, p, bounds)
         if status != 0:
-            # no controller sample at the failing state: flag its controls and log as NaN
-            for j in range(us.shape[1]):
-                us[k, j] = np.nan
-            for j in range(logs.shape[1]):
-                logs[k, j] = np.nan
+            # no controller sample at the failing state: flag the rest of its row as NaN
+            for j in range(O_U, N_OUT):
+                row[j] = np.nan
             return status, k + 1
         for i in range(x.shape[0]):
             xm[i] = x[i] + noise[k, i] if has_noise else x[i]
-        controller_step(kind, cp, cs, pn, t, xm, ref, u_meas, u_cmd, logs[k])
+        log = row[O_LOG:N_OUT]
+        for j in range(N_LOG):
+            log[j] = 0.0  # columns a controller does not use stay 0
+        controller_step(kind, cp, cs, pn, t, xm, ref, u_meas, u_cmd, log)
         if not (math.isfinite(u_cmd[0]) and math.isfinite(u_cmd[1])):
-            for j in range(us.shape[1]):
-                us[k, j] = np.nan
+            for j in range(O_U, O_LOG):
+                row[j] = np.nan
             return 7, k + 1
         actuate(t, u_cmd, faults, fstate, act, act_state, u_pos, u_app, u_eff)
         u_meas[0] = u_pos[0]
         u_meas[1] = u_pos[1]
-        us[k, C_PHI_CMD] = u_cmd[0]
-        us[k, C_PHI_POS] = u_pos[0]
-        us[k, C_PHI_APP] = u_app[0]
-        us[k, C_DE_CMD] = u_cmd[1]
-        us[k, C_DE_POS] = u_pos[1]
-        us[k, C_DE_APP] = u_app[1]
-        fs[k, 0] = u_eff[0]
-        fs[k, 1] = u_eff[1]
+        row[O_U + C_PHI_CMD] = u_cmd[0]
+        row[O_U + C_PHI_POS] = u_pos[0]
+        row[O_U + C_PHI_APP] = u_app[0]
+        row[O_U + C_DE_CMD] = u_cmd[1]
+        row[O_U + C_DE_POS] = u_pos[1]
+        row[O_U + C_DE_APP] = u_app[1]
+        row[O_F] = u_eff[0]
+        row[O_F + 1] = u_eff[1]
         if k == n_steps:
             break
         for _ in range(n_sub):
-            rk4_step(x, u_app, p, h, k1, k2, k3, k4, tmp)
+            rk4_step(x, u_app, p, h, tmp)
     return status, n_steps + 1

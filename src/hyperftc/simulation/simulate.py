@@ -140,18 +140,16 @@ def run_arrays(scenario, controller, faults=(), duration=None, dt=0.01, vehicle=
                          (options.phi_rate_limit, math.radians(options.elevator_rate_limit_dps)),
                          (options.phi_time_constant, options.elevator_time_constant))
     noise_arr = _noise(noise, n + 1, seed)
-    xs = np.empty((n + 1, N_STATES))  # every row up to n_rows is written by the loop
-    us = np.empty((n + 1, loop.N_CTRL_LOG))
-    fs = np.full((n + 1, 2), np.nan)
-    logs = np.zeros((n + 1, loop.N_LOG))
+    out = loop.new_output(n + 1)  # every row up to n_rows is written by the loop
     fn = loop.run_closed_loop
     if not compiled:
         from hyperftc.numerics import pure_python
 
         fn = pure_python(fn)
     status, rows = fn(x0, u0, vehicle.packed, pn, int(ctrl.kind), cp, cs, refs, fault_arr, act,
-                      noise_arr, float(dt), int(options.n_sub), options.bounds(), xs, us, fs, logs)
+                      noise_arr, float(dt), int(options.n_sub), options.bounds(), out)
     rows = int(rows)
+    xs, us, fs, logs = loop.split_output(out)
     limits = (*nominal.params.phi_limits, *nominal.params.delta_e_limits)
     return RawRun(t[:rows], xs[:rows], us[:rows], fs[:rows], logs[:rows], refs[:rows], int(status),
                   limits, trim, ctrl, faults, scen, options, duration, dt, vehicle, nominal)

@@ -13,13 +13,14 @@ from __future__ import annotations
 import numpy as np
 
 from hyperftc.numerics import kernel
-from hyperftc.vehicle.parameters import P, X
+from hyperftc.trig import sincos2
+from hyperftc.vehicle.parameters import N_STATES, P, X
 
 
 @kernel(inline=True)
 def density(h, p):
     """Exponential atmosphere, eq. (3): rho = rho0 exp(-(h - h0)/hs)."""
-    return p[P.rho0] * np.exp(-(h - p[P.h0]) / p[P.hs])
+    return p[P.rho0] * np.exp((p[P.h0] - h) * p[P.inv_hs])
 
 
 @kernel(inline=True)
@@ -79,28 +80,44 @@ def forces_at(x, u, p, alpha, qS, ct, ct_phi):
 
 
 @kernel(inline=True)
-def derivatives_into(x, u, p, out):
-    """State derivative, eqs. (1) and (5) (with the second-order modes), written to ``out``."""
+def derivative_terms(x, u, p):
+    """State derivative, eqs. (1) and (5) (with the second-order modes), as an 11-tuple.
+
+    Returning scalars (not writing an array) keeps them in registers for the RK4 stage
+    sums; an array written element by element and read back with vector loads stalls
+    on store forwarding.
+    """
     T, D, L, M, N1, N2, N3 = forces(x, u, p)
     V = x[X.V]
     gamma = x[X.gamma]
     alpha = x[X.theta] - gamma
-    m = p[P.m]
+    inv_m = p[P.inv_m]
     g = p[P.g]
-    out[X.V] = (T * np.cos(alpha) - D) / m - g * np.sin(gamma)
-    out[X.h] = V * np.sin(gamma)
-    out[X.gamma] = (L + T * np.sin(alpha)) / (m * V) - g * np.cos(gamma) / V
-    out[X.theta] = x[X.Q]
-    out[X.Q] = M / p[P.Iyy]
-    out[X.eta1] = x[X.eta1_dot]
-    out[X.eta1_dot] = (-2.0 * p[P.zeta1] * p[P.omega1] * x[X.eta1_dot]
-                       - p[P.omega1] * p[P.omega1] * x[X.eta1] + N1)
-    out[X.eta2] = x[X.eta2_dot]
-    out[X.eta2_dot] = (-2.0 * p[P.zeta2] * p[P.omega2] * x[X.eta2_dot]
-                       - p[P.omega2] * p[P.omega2] * x[X.eta2] + N2)
-    out[X.eta3] = x[X.eta3_dot]
-    out[X.eta3_dot] = (-2.0 * p[P.zeta3] * p[P.omega3] * x[X.eta3_dot]
-                       - p[P.omega3] * p[P.omega3] * x[X.eta3] + N3)
+    sa, ca, sg, cg = sincos2(alpha, gamma)
+    w1 = p[P.omega1]
+    w2 = p[P.omega2]
+    w3 = p[P.omega3]
+    return (
+        (T * ca - D) * inv_m - g * sg,  # V
+        V * sg,  # h
+        ((L + T * sa) * inv_m - g * cg) / V,  # gamma
+        x[X.Q],  # theta
+        M * p[P.inv_Iyy],  # Q
+        x[X.eta1_dot],
+        -2.0 * p[P.zeta1] * w1 * x[X.eta1_dot] - w1 * w1 * x[X.eta1] + N1,
+        x[X.eta2_dot],
+        -2.0 * p[P.zeta2] * w2 * x[X.eta2_dot] - w2 * w2 * x[X.eta2] + N2,
+        x[X.eta3_dot],
+        -2.0 * p[P.zeta3] * w3 * x[X.eta3_dot] - w3 * w3 * x[X.eta3] + N3,
+    )
+
+
+@kernel(inline=True)
+def derivatives_into(x, u, p, out):
+    """:func:`derivative_terms` written to ``out``."""
+    d = derivative_terms(x, u, p)
+    for i in range(N_STATES):
+        out[i] = d[i]
 
 
 @kernel
@@ -112,21 +129,25 @@ def derivatives(x, u, p):
 
 
 @kernel(inline=True)
-def rk4_step(x, u, p, dt, k1, k2, k3, k4, tmp):
-    """One classical Runge-Kutta step of the plant with the control held, in place on ``x``."""
-    n = x.shape[0]
-    derivatives_into(x, u, p, k1)
-    for i in range(n):
-        tmp[i] = x[i] + 0.5 * dt * k1[i]
-    derivatives_into(tmp, u, p, k2)
-    for i in range(n):
-        tmp[i] = x[i] + 0.5 * dt * k2[i]
-    derivatives_into(tmp, u, p, k3)
-    for i in range(n):
+def rk4_step(x, u, p, dt, tmp):
+    """One classical Runge-Kutta step of the plant with the control held, in place on ``x``.
+
+    ``tmp`` is an 11-element work array for the stage states.
+    """
+    hh = 0.5 * dt
+    k1 = derivative_terms(x, u, p)
+    for i in range(N_STATES):
+        tmp[i] = x[i] + hh * k1[i]
+    k2 = derivative_terms(tmp, u, p)
+    for i in range(N_STATES):
+        tmp[i] = x[i] + hh * k2[i]
+    k3 = derivative_terms(tmp, u, p)
+    for i in range(N_STATES):
         tmp[i] = x[i] + dt * k3[i]
-    derivatives_into(tmp, u, p, k4)
-    for i in range(n):
-        x[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+    k4 = derivative_terms(tmp, u, p)
+    h6 = dt / 6.0
+    for i in range(N_STATES):
+        x[i] += h6 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
 
 
 @kernel(inline=True)
@@ -140,7 +161,8 @@ def control_terms(x, phi, de_min, de_max, p):
       balances the pitching moment now;
     * ``V0, Vc``: V_dot = V_0 + V_c phi, the elevator's drag taken at ``de_eq``;
     * ``G0, Ga``: gamma_dot = G_0 + G_a (alpha' - alpha), the elevator's lift at ``de_eq``,
-      G_a = qbar S C_L^alpha / (m V).
+      G_a = qbar S C_L^alpha / (m V);
+    * ``h_dot = V sin(gamma)`` (eq. 1), for the altitude guidance.
 
     The elevator enters the velocity and flight-path terms at its quasi-steady value,
     not at its measured (transient) deflection: the paper treats it there as an
@@ -155,16 +177,17 @@ def control_terms(x, phi, de_min, de_max, p):
     qS = dynamic_pressure(V, x[X.h], p) * p[P.S]
     ct, ct_phi = thrust_coefficients(alpha, p)
     T, D, L, M, N1, N2, N3 = forces_at(x, (phi, 0.0), p, alpha, qS, ct, ct_phi)
-    m = p[P.m]
-    Qc = qS * p[P.c_bar] * p[P.CM_delta_e] / p[P.Iyy]
-    Q0 = M / p[P.Iyy]
-    de = min(max(-Q0 / Qc, de_min), de_max)
+    inv_m = p[P.inv_m]
+    qSc = qS * p[P.c_bar] * p[P.CM_delta_e]
+    Qc = qSc * p[P.inv_Iyy]
+    Q0 = M * p[P.inv_Iyy]
+    de = min(max(-M / qSc, de_min), de_max)
     D = D + qS * (p[P.CD_delta_e2] * de * de + p[P.CD_delta_e] * de)
     L = L + qS * p[P.CL_delta_e] * de
-    ca = np.cos(alpha)
-    V0 = ((T - qS * ct_phi * phi) * ca - D) / m - p[P.g] * np.sin(gamma)
-    Vc = qS * ct_phi * ca / m
-    mV = m * V
-    G0 = (L + T * np.sin(alpha)) / mV - p[P.g] * np.cos(gamma) / V
-    Ga = qS * p[P.CL_alpha] / mV
-    return V0, Vc, Q0, Qc, G0, Ga, de
+    sa, ca, sg, cg = sincos2(alpha, gamma)
+    V0 = ((T - qS * ct_phi * phi) * ca - D) * inv_m - p[P.g] * sg
+    Vc = qS * ct_phi * ca * inv_m
+    inv_V = 1.0 / V
+    G0 = ((L + T * sa) * inv_m - p[P.g] * cg) * inv_V
+    Ga = qS * p[P.CL_alpha] * inv_m * inv_V
+    return V0, Vc, Q0, Qc, G0, Ga, de, V * sg

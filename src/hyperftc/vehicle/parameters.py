@@ -187,8 +187,15 @@ class VehicleParameters:
         return {n: getattr(self, n) for n in self.names()}
 
     def pack(self) -> np.ndarray:
-        """The parameters as a float64 array indexed by :data:`P` (for the kernels)."""
-        return np.array([getattr(self, n) for n in self.names()], dtype=np.float64)
+        """The parameters as a float64 array indexed by :data:`P` (for the kernels).
+
+        The named parameters come first, then the :data:`DERIVED` reciprocals, so that the
+        kernels multiply where the equations divide by a parameter (a division costs
+        several multiplications and numba cannot hoist it out of the simulation loop).
+        """
+        values = [getattr(self, n) for n in self.names()]
+        values += [1.0 / getattr(self, base) for base in DERIVED.values()]
+        return np.array(values, dtype=np.float64)
 
     # --- derived quantities -----------------------------------------------------------
     @property
@@ -224,8 +231,13 @@ def _flatten_toml(text: str, source: str) -> dict[str, Any]:
     return flat
 
 
-#: Index of each parameter in the packed array (``p[P.CL_alpha]`` in kernels).
-P = enum.IntEnum("P", [(name, i) for i, name in enumerate(VehicleParameters.names())])
+#: Derived entries of the packed array: name -> the parameter it is the reciprocal of.
+DERIVED = {"inv_m": "m", "inv_Iyy": "Iyy", "inv_hs": "hs"}
+
+#: Index of each parameter in the packed array (``p[P.CL_alpha]`` in kernels), followed
+#: by the :data:`DERIVED` entries.
+P = enum.IntEnum("P", [(name, i) for i, name in
+                       enumerate(VehicleParameters.names() + tuple(DERIVED))])
 N_PARAMS = len(P)
 
 

@@ -79,10 +79,11 @@ def proj_scalar(theta, y, lo, hi, eps):
         return 0.0
     d = theta - 0.5 * (lo + hi)
     r2 = r * r
-    f = ((eps + 1.0) * d * d - r2) / (eps * r2)
-    g = 2.0 * (eps + 1.0) * d / (eps * r2)
-    if f > 0.0 and y * g > 0.0:
-        return y - y * f  # grad f grad f' / |grad f|^2 = 1 in one dimension
+    # f = ((eps + 1) d^2 - r^2) / (eps r^2) and grad f = 2 (eps + 1) d / (eps r^2): the
+    # signs need no division, so the common (inactive) case has none
+    f_num = (eps + 1.0) * d * d - r2
+    if f_num > 0.0 and y * d > 0.0:
+        return y - y * (f_num / (eps * r2))  # grad f grad f' / |grad f|^2 = 1 in one dimension
     return y
 
 

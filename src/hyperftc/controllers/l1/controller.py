@@ -189,7 +189,7 @@ class L1(Controller):
                 cp[P_KNOWN_ON] = f.onset
                 cp[P_KNOWN_OFF] = math.inf if f.end is None else f.end
         lo, hi = nominal.params.delta_e_limits
-        V0, Vc, Q0, Qc, G0, Ga, de_eq = control_terms(x0, u0[0], lo, hi, nominal.packed)
+        V0, Vc, Q0, Qc, G0, Ga, de_eq, _ = control_terms(x0, u0[0], lo, hi, nominal.packed)
         cs[SV + LS_UPREV] = Vc * u0[0]
         cs[SQ + LS_UPREV] = Qc * u0[1]
         cs[SV + LS_REG_1] = 1.0
@@ -232,7 +232,8 @@ def l1_loop(cp, b, cs, s, e, u_bl, eff_div):
             a_s = cp[b + LP_ASIG]
             cs[s + LS_SIGF] = a_s * cs[s + LS_SIGF] + (1.0 - a_s) * sig
         sig_bar = cs[s + LS_SIGF]
-    sig_f = (sig - sig_bar) / (1.0 + sig_bar)
+    inv_eff = 1.0 / (1.0 + sig_bar)
+    sig_f = (sig - sig_bar) * inv_eff
     if cp[b + LP_ORDER] == 1.0:
         a = cp[b + LP_A1]
         # zeta = a zeta_prev + (1 - a)(-sig_f (u_bl + zeta) - om), solved for zeta
@@ -248,7 +249,7 @@ def l1_loop(cp, b, cs, s, e, u_bl, eff_div):
         cs[s + LS_CHI] = -sig_f * (u_bl + z) - om
     u = u_bl + z
     if comp == 2.0:
-        u = u / (1.0 + sig_bar)
+        u = u * inv_eff
     elif comp == 1.0:
         u = u / eff_div
     return u
@@ -281,12 +282,13 @@ def l1_step(cp, cs, pn, t, x, ref, u_meas, u_out, log):
     # --- velocity (eqs. 8-15)
     V_e = x[X.V] - ref[0]
     xm = model_state(cp, cs, x)
-    V0, Vc, Q0, Qc, G0, Ga, de_eq = control_terms(xm, u_meas[0], cp[G.de_min], cp[G.de_max], pn)
+    V0, Vc, Q0, Qc, G0, Ga, de_eq, h_dot = control_terms(xm, u_meas[0], cp[G.de_min],
+                                                        cp[G.de_max], pn)
     u_bl_V = ref[1] - cp[PV + LP_K] * V_e - V0
     uV = l1_loop(cp, PV, cs, SV, V_e, u_bl_V, 1.0)
     phi = min(max(uV / Vc, cp[G.phi_min]), cp[G.phi_max])
     # --- altitude (eqs. 25-43)
-    Q_c, Q_c_dot = altitude_guidance(cp, cs, xm, ref, G0, Ga, log)
+    Q_c, Q_c_dot = altitude_guidance(cp, cs, xm, ref, G0, Ga, h_dot, log)
     Q_e = x[X.Q] - Q_c
     u_bl_Q = Q_c_dot - cp[PQ + LP_K] * Q_e - Q0
     eff = 1.0
