@@ -376,17 +376,20 @@ def test_pure_python_agrees_with_compiled():
         theta, y = rng.normal(size=3) * 2, rng.normal(size=3)
         proj_ball(theta, y, 2.0, 0.2, out_c)
         pure_python(proj_ball)(theta, y, 2.0, 0.2, out_p)
-        np.testing.assert_array_equal(out_c, out_p)
+        # to round-off: the compiled kernels may fuse multiply-adds (numerics.kernel)
+        np.testing.assert_allclose(out_c, out_p, rtol=1e-14, atol=1e-15)
         th, yy = rng.normal() * 3, rng.normal()
-        assert proj_scalar(th, yy, -2.0, 3.0, 0.1) == pure_python(proj_scalar)(th, yy, -2.0, 3.0, 0.1)
+        assert proj_scalar(th, yy, -2.0, 3.0, 0.1) == pytest.approx(
+            pure_python(proj_scalar)(th, yy, -2.0, 3.0, 0.1), rel=1e-14, abs=1e-15)
     for fn, args in [(lowpass1_coeff, (7.0, 0.01)), (lowpass1_step, (0.3, 1.2, 0.9)),
                      (predictor_coeffs, (-2.0, 0.01)), (predictor_step, (0.4, 0.98, 0.0099, 2.0)),
                      (pwc_gain, (-2.0, 0.01))]:
         assert fn(*args) == pytest.approx(pure_python(fn)(*args), rel=1e-14)
     Phi, Gam = lowpass2_matrices(10.0, 0.7, 0.01)
     s_c, s_p = np.array([0.1, -0.2]), np.array([0.1, -0.2])
-    assert lowpass2_step(s_c, 1.0, Phi, Gam) == pure_python(lowpass2_step)(s_p, 1.0, Phi, Gam)
-    np.testing.assert_array_equal(s_c, s_p)
+    assert lowpass2_step(s_c, 1.0, Phi, Gam) == pytest.approx(
+        pure_python(lowpass2_step)(s_p, 1.0, Phi, Gam), rel=1e-14)
+    np.testing.assert_allclose(s_c, s_p, rtol=1e-14)
     lo, hi = np.array([-1.0, -5.0]), np.array([2.0, 5.0])
     for _ in range(200):
         theta = rng.uniform(lo, hi)

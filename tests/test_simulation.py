@@ -194,7 +194,15 @@ def test_compiled_and_pure_python_agree(controller):
     for name in a.data_vars:
         np.testing.assert_allclose(b[name].values, a[name].values, rtol=1e-12, atol=1e-15,
                                    err_msg=name)
-    assert a.attrs == b.attrs
+    ma, mb = json.loads(a.attrs["metrics"]), json.loads(b.attrs["metrics"])
+    assert ma.keys() == mb.keys()
+    for k in ma:
+        if isinstance(ma[k], float):
+            assert ma[k] == pytest.approx(mb[k], rel=1e-12, abs=1e-15), k
+        else:
+            assert ma[k] == mb[k], k
+    assert {k: v for k, v in a.attrs.items() if k != "metrics"} == \
+        {k: v for k, v in b.attrs.items() if k != "metrics"}
     assert np.ptp(a.delta_e_cmd.values) > 0 and np.ptp(a.ctrl_Q_cmd.values) > 0
 
 
@@ -240,12 +248,16 @@ def test_divergence_bounds_of_sim_options(faults, options, reason):
     assert ds.attrs["t_end"] < 30.0
 
 
-def test_divergence_outside_the_model_range():
-    wide = SimOptions(alpha_max_deg=1e6, h_error_max=1e12, V_error_max=1e12)
+def test_divergence_at_the_edge_of_the_angle_domain():
+    # with every error bound wide open, the open-loop pitch divergence is stopped by the
+    # model's angle domain (45 deg), with finite data up to the failing state
+    wide = SimOptions(alpha_max_deg=45.0, h_error_max=1e12, V_error_max=1e12)
     ds = simulate("cruise", "open-loop", faults=["bias:elevator:0.01@0"], duration=60.0, options=wide)
-    assert ds.attrs["status"] == "diverged"
-    assert ds.attrs["reason"] in ("velocity outside the model's range",
-                                  "altitude outside the model's range", "non-finite state")
+    assert (ds.attrs["status"], ds.attrs["reason"]) == ("diverged", "angle of attack beyond the bound")
+    assert abs(float(ds.alpha[-1])) > math.radians(45.0) > abs(float(ds.alpha[-2]))
+    assert np.all(np.isfinite(ds.V.values)) and np.all(np.isfinite(ds.h.values))
+    with pytest.raises(ConfigError, match="alpha_max_deg"):
+        SimOptions(alpha_max_deg=60.0)
 
 
 def test_check_state_codes(vehicle):
@@ -267,6 +279,11 @@ def test_check_state_codes(vehicle):
     x = trim.state.copy()
     x[1] = 1e6
     assert loop.check_state(x, ref, p, far) == 6
+    x = trim.state.copy()
+    x[2] = x[3] = math.radians(46.0)  # climbing at 46 deg with alpha = 0
+    assert loop.check_state(x, ref, p, far) == 8
+    x[2] = x[3] = math.radians(44.0)
+    assert loop.check_state(x, ref, p, far) == 0
     assert loop.STATUS[0] == ("ok", "completed")
     assert loop.STATUS[7][1] == "non-finite control command"
 

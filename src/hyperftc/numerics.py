@@ -77,6 +77,12 @@ def kernel(fn=None, *, inline=False, refcount=True):
     simulator's divergence check) instead of a Python exception check on every
     division, which costs about a quarter of the run time.
 
+    ``fastmath={"contract"}``: the compiler may fuse a multiply and an add into one
+    FMA instruction (one rounding instead of two; about 8 % of a run).  That is the
+    only fast-math licence: no reassociation, and NaN and inf keep their meaning, so
+    the divergence checks still see them.  Compiled and pure-Python results therefore
+    agree to round-off, not bit for bit; compiled runs are bit-reproducible.
+
     ``@kernel(inline=True)`` inlines a small kernel (at numba IR level) into the kernels
     that call it.  A compiled call between kernels is not inlined by LLVM: it passes every
     array as a 7-field struct and adjusts the arrays' reference counts with atomic
@@ -94,7 +100,7 @@ def kernel(fn=None, *, inline=False, refcount=True):
     if fn is None:
         return lambda f: kernel(f, inline=inline, refcount=refcount)
     opts = {} if refcount or not _NO_NRT_SUPPORTED else {"_nrt": False}
-    return numba.njit(cache=bool(_CACHE), nogil=True, error_model="numpy",
+    return numba.njit(cache=bool(_CACHE), nogil=True, error_model="numpy", fastmath={"contract"},
                       inline="always" if inline else "never", **opts)(fn)
 
 

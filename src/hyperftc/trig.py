@@ -1,27 +1,27 @@
-"""Sine and cosine of the two angles of the equations of motion, fast and to libm accuracy.
+"""Sine and cosine of the flight angles, by polynomial, to libm accuracy.
 
-The dynamics need sin and cos of the angle of attack and of the flight-path angle at
-every RK4 stage and every controller sample, and glibc's ``sincos`` was about a quarter
-of a closed-loop run.  :func:`sincos2` evaluates, when both angles lie within
-+/-pi/4 (every flight the model describes), the minimax polynomials of fdlibm's
-``__kernel_sin`` / ``__kernel_cos`` (Sun Microsystems, 1993; the same coefficients are
-in FreeBSD msun and musl), whose error on [-pi/4, pi/4] is below one unit in the last
-place; otherwise it calls libm.  One test for both angles keeps the compiled stage code
-one straight block in the common case (a branch per angle cost more than it saved).
+The equations of motion need sin and cos of the angle of attack and of the flight-path
+angle at every RK4 stage and every controller sample; glibc's ``sincos`` was about a
+quarter of a closed-loop run.  The model's angles are small (its aerodynamic fits are
+polynomials in alpha about a fraction of a degree, and the simulator stops a run whose
+angles leave :data:`ANGLE_LIMIT`), so :func:`sincos2` evaluates the minimax polynomials
+of fdlibm's ``__kernel_sin`` / ``__kernel_cos`` (Sun Microsystems, 1993; the same
+coefficients are in FreeBSD msun and musl) with no argument reduction and no branch.
 
-The tests check the polynomials against ``math.sin``/``math.cos`` to one ulp over the
-whole interval and the libm path beyond it.  Both paths are analytic, so the
+Accuracy against ``math.sin``/``math.cos`` (checked by the tests): within one unit in
+the last place for |x| <= pi/4 = :data:`ANGLE_LIMIT`, the model's angle domain;
+outside it the error grows smoothly (about 3e-15 at 0.9 rad, 4e-14 at 1 rad, 1e-10 at
+1.5 rad), so the RK4 stages of a run that is just leaving the domain stay accurate
+until the simulator stops it.  Being polynomial the functions are analytic, so the
 complex-step linearisation sees exact derivatives.
 """
 
 from __future__ import annotations
 
-import numpy as np
-
 from hyperftc.numerics import kernel
 
-#: The polynomials are used when both angles are within +/- PIO4.
-PIO4 = 0.7853981633974483
+#: The model's angle domain: |alpha|, |gamma| <= pi/4 (45 deg).
+ANGLE_LIMIT = 0.7853981633974483
 
 # fdlibm k_sin.c: sin(x) ~ x + S1 x^3 + ... + S6 x^13 on [-pi/4, pi/4]
 S1 = -1.66666666666666324348e-01
@@ -40,8 +40,8 @@ C6 = -1.13596475577881948265e-11
 
 
 @kernel(inline=True)
-def sincos_kernel(x):
-    """``(sin x, cos x)`` by fdlibm's kernel polynomials; valid for |x| <= pi/4 only."""
+def sincos(x):
+    """``(sin x, cos x)`` for |x| <= :data:`ANGLE_LIMIT` (see the module docstring)."""
     z = x * x
     w = z * z
     r = S2 + z * (S3 + z * S4) + z * w * (S5 + z * S6)
@@ -49,15 +49,13 @@ def sincos_kernel(x):
     rc = z * (C1 + z * (C2 + z * C3)) + w * w * (C4 + z * (C5 + z * C6))
     hz = 0.5 * z
     c1 = 1.0 - hz
-    c = c1 + (((1.0 - c1) - hz) + z * rc)
+    c = c1 + (((1.0 - c1) - hz) + z * rc)  # 1 - z/2 + z rc, with the rounding of 1 - z/2 kept
     return s, c
 
 
 @kernel(inline=True)
 def sincos2(a, b):
-    """``(sin a, cos a, sin b, cos b)``: polynomials when |a|, |b| <= pi/4, else libm."""
-    if abs(a) <= PIO4 and abs(b) <= PIO4:
-        sa, ca = sincos_kernel(a)
-        sb, cb = sincos_kernel(b)
-        return sa, ca, sb, cb
-    return np.sin(a), np.cos(a), np.sin(b), np.cos(b)
+    """``(sin a, cos a, sin b, cos b)`` by :func:`sincos`."""
+    sa, ca = sincos(a)
+    sb, cb = sincos(b)
+    return sa, ca, sb, cb

@@ -19,6 +19,7 @@ from hyperftc.controllers.l1.controller import l1_step
 from hyperftc.controllers.pid import pid_step
 from hyperftc.faults.actuators import actuate
 from hyperftc.numerics import kernel
+from hyperftc.trig import ANGLE_LIMIT
 from hyperftc.vehicle.dynamics import rk4_step
 from hyperftc.vehicle.parameters import N_STATES, P, X
 
@@ -32,6 +33,7 @@ STATUS = {
     5: ("diverged", "velocity outside the model's range"),
     6: ("diverged", "altitude outside the model's range"),
     7: ("diverged", "non-finite control command"),
+    8: ("diverged", "flight-path angle outside the model's domain (45 deg)"),
 }
 
 # divergence bounds layout
@@ -79,6 +81,8 @@ def check_state(x, ref, p, bounds):
             return 1
     if abs(x[X.theta] - x[X.gamma]) > bounds[B_ALPHA]:
         return 2
+    if abs(x[X.gamma]) > ANGLE_LIMIT:
+        return 8
     if abs(x[X.h] - ref[2]) > bounds[B_H_ERR]:
         return 3
     if abs(x[X.V] - ref[0]) > bounds[B_V_ERR]:

@@ -38,6 +38,9 @@ class SimOptions:
             v = getattr(self, f.name)
             if not math.isfinite(v) or v < 0:
                 raise ConfigError(f"simulation option {f.name} must be a finite, non-negative number")
+        if self.alpha_max_deg > 45.0:
+            raise ConfigError(f"alpha_max_deg must be at most 45 (the model's angle domain), "
+                              f"got {self.alpha_max_deg:g}")
 
     def bounds(self) -> np.ndarray:
         return np.array([math.radians(self.alpha_max_deg), self.h_error_max, self.V_error_max])

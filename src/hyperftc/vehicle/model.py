@@ -11,7 +11,8 @@ import numpy as np
 from hyperftc.errors import StateError
 from hyperftc.vehicle import dynamics, linear
 from hyperftc.vehicle import trim as _trim
-from hyperftc.vehicle.parameters import N_CONTROLS, N_STATES, VehicleParameters
+from hyperftc.trig import ANGLE_LIMIT
+from hyperftc.vehicle.parameters import N_CONTROLS, N_STATES, VehicleParameters, X
 
 
 class Forces(NamedTuple):
@@ -96,6 +97,11 @@ class Vehicle:
             raise StateError("state and control must be finite (NaN or inf given)")
         if x[0] <= 0.0:
             raise StateError(f"velocity must be positive, got {x[0]} ft/s")
+        for name, angle in (("angle of attack", x[X.theta] - x[X.gamma]),
+                            ("flight-path angle", x[X.gamma])):
+            if abs(angle) > ANGLE_LIMIT:
+                raise StateError(f"{name} {math.degrees(angle):.1f} deg is outside the model's "
+                                 f"domain of +/-{math.degrees(ANGLE_LIMIT):g} deg")
         return x, u
 
 

@@ -213,14 +213,25 @@ def gradient_update(theta, regressor, x_tilde, P, gamma, Ts, phi_in, lo, hi, eps
     s = 0.0
     for j in range(n):
         s += gamma[j] * regressor[j] * regressor[j]
-    s *= Ts * abs(P * phi_in)
-    norm = 1.0 / (1.0 + s)
+    norm = gradient_norm(s, P, Ts, phi_in)
     for i in range(n):
-        y = -regressor[i] * P * x_tilde
-        pr = proj_scalar(theta[i], y, lo[i], hi[i], eps)
-        v = theta[i] + Ts * gamma[i] * norm * pr
-        if v > hi[i]:
-            v = hi[i]
-        elif v < lo[i]:
-            v = lo[i]
-        out[i] = v
+        out[i] = projected_step(theta[i], -regressor[i] * P * x_tilde, lo[i], hi[i], eps,
+                                Ts * gamma[i] * norm)
+
+
+@kernel(inline=True)
+def gradient_norm(excitation, P, Ts, phi_in):
+    """1/(1 + s) of :func:`gradient_update`, s = Ts |P phi_in| sum_j gamma_j regressor_j^2
+    (``excitation`` is the sum)."""
+    return 1.0 / (1.0 + excitation * (Ts * abs(P * phi_in)))
+
+
+@kernel(inline=True)
+def projected_step(theta, y, lo, hi, eps, step):
+    """One parameter of :func:`gradient_update`: clamp(theta + step Proj(theta, y), lo, hi)."""
+    v = theta + step * proj_scalar(theta, y, lo, hi, eps)
+    if v > hi:
+        v = hi
+    elif v < lo:
+        v = lo
+    return v

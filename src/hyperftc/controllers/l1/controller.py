@@ -32,8 +32,8 @@ import numpy as np
 
 from hyperftc.controllers.base import Controller, Guidance
 from hyperftc.controllers.guidance import altitude_guidance, model_state
-from hyperftc.controllers.l1.blocks import (gradient_update, lowpass2_matrices, predictor_coeffs,
-                                            pwc_gain, lowpass1_coeff)
+from hyperftc.controllers.l1.blocks import (gradient_norm, lowpass1_coeff, lowpass2_matrices,
+                                            predictor_coeffs, projected_step, pwc_gain)
 from hyperftc.controllers.layout import G, GS, LOG, Kind
 from hyperftc.errors import ConfigError
 from hyperftc.numerics import kernel
@@ -206,13 +206,21 @@ def l1_loop(cp, b, cs, s, e, u_bl, eff_div):
     """
     x_tilde = cs[s + LS_XHAT] - e
     if cp[b + LP_LAW] == 0.0:
-        cs[s + LS_REG_U] = cs[s + LS_UPREV]
-        gradient_update(cs[s + LS_SIG:s + LS_OM + 1], cs[s + LS_REG_U:s + LS_REG_1 + 1], x_tilde,
-                        cp[b + LP_P], cp[b + LP_G_SIG:b + LP_G_OM + 1], cp[0], cp[b + LP_PHI],
-                        cp[b + LP_LO_SIG:b + LP_LO_OM + 1], cp[b + LP_HI_SIG:b + LP_HI_OM + 1],
-                        cp[b + LP_EPS], cs[s + LS_OUT0:s + LS_OUT1 + 1])
-        cs[s + LS_SIG] = cs[s + LS_OUT0]
-        cs[s + LS_OM] = cs[s + LS_OUT1]
+        # blocks.gradient_update with theta = [sigma, omega] and regressor = [u, 1], unrolled
+        u = cs[s + LS_UPREV]
+        cs[s + LS_REG_U] = u
+        P = cp[b + LP_P]
+        Ts = cp[0]
+        g_sig = cp[b + LP_G_SIG]
+        g_om = cp[b + LP_G_OM]
+        norm = gradient_norm(g_sig * u * u + g_om, P, Ts, cp[b + LP_PHI])
+        eps = cp[b + LP_EPS]
+        sig = projected_step(cs[s + LS_SIG], -u * P * x_tilde, cp[b + LP_LO_SIG],
+                             cp[b + LP_HI_SIG], eps, Ts * g_sig * norm)
+        om = projected_step(cs[s + LS_OM], -P * x_tilde, cp[b + LP_LO_OM], cp[b + LP_HI_OM], eps,
+                            Ts * g_om * norm)
+        cs[s + LS_SIG] = sig
+        cs[s + LS_OM] = om
     else:
         lumped = -cp[b + LP_PWC] * x_tilde
         cs[s + LS_SIG] = 0.0
