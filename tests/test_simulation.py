@@ -550,3 +550,18 @@ def test_run_case_matches_simulate():
     assert r["reason"] == ds.attrs["reason"]
     with pytest.raises(ConfigError):
         run_case({"scenario": "cruise", "flavour": "x"})
+
+
+def test_plant_step_limit():
+    from hyperftc.simulation.simulate import max_plant_step
+
+    params = Vehicle().params
+    limit, why = max_plant_step(params)
+    assert limit == pytest.approx(2.8 / params.omega3) and "elastic" in why
+    with pytest.raises(ConfigError, match="plant step"):
+        simulate("cruise", "pid", duration=1.0, dt=0.05)
+    ds = simulate("cruise", "pid", duration=1.0, dt=0.05, options=SimOptions(n_sub=2))
+    assert ds.attrs["status"] == "ok"
+    # a thin atmosphere model makes the density series the binding limit
+    thin = Vehicle(params.replace(hs=5000.0))
+    assert "density" in max_plant_step(thin.params)[1]

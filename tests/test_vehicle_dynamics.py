@@ -419,3 +419,40 @@ def test_drag_dissipates_energy(vehicle, cruise_trim):
     D = draggy.forces(_climbing_state(cruise_trim), cruise_trim.control).D
     rate = (energies[1] - energies[0]) / 0.01
     assert rate == pytest.approx(-D * cruise_trim.velocity / draggy.params.m, rel=1e-3)
+
+
+def test_density_step_is_the_exponential_atmosphere(vehicle):
+    # the RK4 stages' density: rho(h) exp(-dh/hs) by a series, against exp directly
+    p = vehicle.packed
+    hs = vehicle.params.hs
+    for h in (40000.0, 80000.0, 120000.0):
+        rho = dynamics.density(h, p)
+        for frac in np.linspace(-dynamics.DENSITY_STEP_MAX, dynamics.DENSITY_STEP_MAX, 41):
+            dh = frac * hs
+            want = dynamics.density(h + dh, p)
+            assert dynamics.density_step(rho, dh, p) == pytest.approx(want, rel=4e-16)
+    # and a step the series is not meant for is visibly off (the limit is real)
+    rho = dynamics.density(80000.0, p)
+    assert abs(dynamics.density_step(rho, 2.0 * hs, p) / dynamics.density(80000.0 + 2 * hs, p)
+               - 1.0) > 1e-3
+
+
+def test_rk4_stages_see_the_stage_density(vehicle, cruise_trim):
+    # one RK4 step of the kernel equals RK4 written out here with exp at every stage
+    x0 = cruise_trim.state.copy()
+    x0[X.gamma] = 0.2  # climbing at 1,600 ft/s: the stages' altitudes differ
+    x0[X.theta] = 0.2 + cruise_trim.alpha
+    u, p, dt = cruise_trim.control, vehicle.packed, 0.02
+
+    def f(x):
+        return dynamics.derivatives(x, u, p)
+
+    k1 = f(x0)
+    k2 = f(x0 + 0.5 * dt * k1)
+    k3 = f(x0 + 0.5 * dt * k2)
+    k4 = f(x0 + dt * k3)
+    want = x0 + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    x = x0.copy()
+    dynamics.rk4_step(x, u, p, dt, np.empty(11))
+    np.testing.assert_allclose(x, want, rtol=1e-14, atol=1e-12)
+    assert x[X.h] - x0[X.h] > 30.0

@@ -85,11 +85,16 @@ def altitude_profile(t, h0=80000.0, h_final=100000.0, t0=100.0, t1=400.0):
     """
     T = t1 - t0
     dh = h_final - h0
-    tau = np.clip((t - t0) / T, 0.0, 1.0)
+    t = np.asarray(t, dtype=float)
+    h = np.where(t < t1, h0, h_final)  # before the climb and after it
+    hd = np.zeros_like(h)
+    hdd = np.zeros_like(h)
     inside = (t > t0) & (t < t1)
-    h = h0 + dh * (tau - np.sin(2 * np.pi * tau) / (2 * np.pi))
-    hd = np.where(inside, dh / T * (1 - np.cos(2 * np.pi * tau)), 0.0)
-    hdd = np.where(inside, dh / T**2 * 2 * np.pi * np.sin(2 * np.pi * tau), 0.0)
+    tau = (t[inside] - t0) / T
+    s = np.sin(2 * np.pi * tau)  # sin and cos once each, on the climb only
+    h[inside] = h0 + dh * (tau - s / (2 * np.pi))
+    hd[inside] = dh / T * (1 - np.cos(2 * np.pi * tau))
+    hdd[inside] = dh / T**2 * 2 * np.pi * s
     return h, hd, hdd
 
 

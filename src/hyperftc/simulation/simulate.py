@@ -85,6 +85,25 @@ def _check_time(duration, dt):
     return int(round(n))
 
 
+def max_plant_step(params) -> tuple[float, str]:
+    """The longest RK4 step ``dt / n_sub`` the simulator accepts for these parameters, and why.
+
+    * RK4's stability interval on the imaginary axis is |h omega| < 2.83: a longer step
+      makes the fastest elastic mode (omega_3 = 109 rad/s in the paper) grow without
+      bound, so h <= 2.8 / max(omega_i) (0.0257 s);
+    * the RK4 stages take their density from the step's start by a series that is exact
+      for |dh| / hs <= ``DENSITY_STEP_MAX`` (:func:`~hyperftc.vehicle.dynamics.density_step`);
+      with |h_dot| <= 1.5 V_max that is h <= 0.05 hs / (1.5 V_max) (0.0475 s).
+    """
+    from hyperftc.vehicle.dynamics import DENSITY_STEP_MAX
+
+    elastic = 2.8 / max(params.omega1, params.omega2, params.omega3)
+    density = DENSITY_STEP_MAX * params.hs / (1.5 * params.V_max)
+    if elastic <= density:
+        return elastic, "RK4 is unstable on the fastest elastic mode beyond it"
+    return density, "the stage-density series is exact only up to it"
+
+
 @dataclasses.dataclass
 class RawRun:
     """Arrays of one run (rows 0 .. n_rows-1 valid), before packaging as a Dataset."""
@@ -128,6 +147,10 @@ def run_arrays(scenario, controller, faults=(), duration=None, dt=0.01, vehicle=
     options = SimOptions() if options is None else options
     duration = scen.default_duration if duration is None else duration
     n = _check_time(duration, dt)
+    limit, why = max_plant_step(vehicle.params)
+    if dt / options.n_sub > limit:
+        raise ConfigError(f"plant step dt/n_sub = {dt / options.n_sub:g} s exceeds {limit:.4g} s "
+                          f"({why}); raise n_sub or lower dt")
     ctrl = get_controller(controller, scen.name)
     faults = parse_faults(faults)
     fault_arr = pack_faults(faults, duration)

@@ -23,6 +23,26 @@ def density(h, p):
     return p[P.rho0] * np.exp((p[P.h0] - h) * p[P.inv_hs])
 
 
+#: |dh| / hs up to which :func:`density_step` is exact to double precision.
+DENSITY_STEP_MAX = 0.05
+
+
+@kernel(inline=True)
+def density_step(rho, dh, p):
+    """Density at h + dh from the density at h: rho exp(-dh/hs) (eq. 3).
+
+    exp(-dh/hs) by its series to the 8th power: for |dh|/hs <= DENSITY_STEP_MAX the
+    remainder (0.05^9/9! ~ 5e-18) is below double rounding.  One RK4 step moves the
+    altitude by at most (dt/n_sub) |h_dot| <= 0.025 s x 22,500 ft/s, 0.026 hs (the step
+    limit is :data:`~hyperftc.simulation.simulate.MAX_PLANT_STEP`), so the stages get
+    their density without three calls of exp.
+    """
+    d = -dh * p[P.inv_hs]
+    e = 1.0 + d * (1.0 + d * (0.5 + d * (1.0 / 6.0 + d * (1.0 / 24.0 + d * (
+        1.0 / 120.0 + d * (1.0 / 720.0 + d * (1.0 / 5040.0 + d * (1.0 / 40320.0))))))))
+    return rho * e
+
+
 @kernel(inline=True)
 def dynamic_pressure(V, h, p):
     """qbar = rho V^2 / 2, eq. (3)."""
@@ -46,8 +66,15 @@ def forces(x, u, p):
 
     Returns ``(T, D, L, M, N1, N2, N3)`` in lbf, lbf ft and the modal units.
     """
+    return forces_rho(x, u, p, density(x[X.h], p))
+
+
+@kernel(inline=True)
+def forces_rho(x, u, p, rho):
+    """:func:`forces` with the density at the state's altitude given."""
     alpha = x[X.theta] - x[X.gamma]
-    qS = dynamic_pressure(x[X.V], x[X.h], p) * p[P.S]
+    V = x[X.V]
+    qS = 0.5 * rho * V * V * p[P.S]
     ct, ct_phi = thrust_coefficients(alpha, p)
     return forces_at(x, u, p, alpha, qS, ct, ct_phi)
 
@@ -87,7 +114,13 @@ def derivative_terms(x, u, p):
     sums; an array written element by element and read back with vector loads stalls
     on store forwarding.
     """
-    T, D, L, M, N1, N2, N3 = forces(x, u, p)
+    return derivative_terms_rho(x, u, p, density(x[X.h], p))
+
+
+@kernel(inline=True)
+def derivative_terms_rho(x, u, p, rho):
+    """:func:`derivative_terms` with the density at the state's altitude given."""
+    T, D, L, M, N1, N2, N3 = forces_rho(x, u, p, rho)
     V = x[X.V]
     gamma = x[X.gamma]
     alpha = x[X.theta] - gamma
@@ -132,19 +165,22 @@ def derivatives(x, u, p):
 def rk4_step(x, u, p, dt, tmp):
     """One classical Runge-Kutta step of the plant with the control held, in place on ``x``.
 
-    ``tmp`` is an 11-element work array for the stage states.
+    ``tmp`` is an 11-element work array for the stage states.  The stages take their
+    density from the step's start by :func:`density_step` (one exp per step).
     """
     hh = 0.5 * dt
-    k1 = derivative_terms(x, u, p)
+    h0 = x[X.h]
+    rho = density(h0, p)
+    k1 = derivative_terms_rho(x, u, p, rho)
     for i in range(N_STATES):
         tmp[i] = x[i] + hh * k1[i]
-    k2 = derivative_terms(tmp, u, p)
+    k2 = derivative_terms_rho(tmp, u, p, density_step(rho, tmp[X.h] - h0, p))
     for i in range(N_STATES):
         tmp[i] = x[i] + hh * k2[i]
-    k3 = derivative_terms(tmp, u, p)
+    k3 = derivative_terms_rho(tmp, u, p, density_step(rho, tmp[X.h] - h0, p))
     for i in range(N_STATES):
         tmp[i] = x[i] + dt * k3[i]
-    k4 = derivative_terms(tmp, u, p)
+    k4 = derivative_terms_rho(tmp, u, p, density_step(rho, tmp[X.h] - h0, p))
     h6 = dt / 6.0
     for i in range(N_STATES):
         x[i] += h6 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
