@@ -33,9 +33,9 @@ def density_step(rho, dh, p):
 
     exp(-dh/hs) by its series to the 8th power: for |dh|/hs <= DENSITY_STEP_MAX the
     remainder (0.05^9/9! ~ 5e-18) is below double rounding.  One RK4 step moves the
-    altitude by at most (dt/n_sub) |h_dot| <= 0.025 s x 22,500 ft/s, 0.026 hs (the step
-    limit is :data:`~hyperftc.simulation.simulate.MAX_PLANT_STEP`), so the stages get
-    their density without three calls of exp.
+    altitude by at most (dt/n_sub) |h_dot|, about 0.026 hs for the paper's vehicle
+    (:func:`~hyperftc.simulation.simulate.max_plant_step` keeps it within the range), so
+    the RK4 stages get their density without three calls of exp.
     """
     d = -dh * p[P.inv_hs]
     e = 1.0 + d * (1.0 + d * (0.5 + d * (1.0 / 6.0 + d * (1.0 / 24.0 + d * (
