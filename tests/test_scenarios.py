@@ -237,3 +237,17 @@ def test_get_scenario_passes_objects_and_rejects_unknown():
         get_scenario("loop-the-loop")
     with pytest.raises(HyperftcError):
         get_scenario("")
+
+
+def test_reference_tables_are_shared_and_read_only():
+    from hyperftc.scenarios import get_scenario
+
+    a, b = get_scenario("maneuver"), get_scenario("manoeuvre")
+    assert a is b  # one instance per built-in name
+    tab = a.table(50000, 0.01)
+    assert tab is a.table(50000, 0.01) and not tab.flags.writeable
+    np.testing.assert_array_equal(tab, a(np.arange(50001) * 0.01))
+    for n in range(1, 6):  # a few grids are kept, the oldest dropped
+        a.table(n, 0.01)
+    assert a.table(50000, 0.01) is not tab
+    np.testing.assert_array_equal(a.table(50000, 0.01), tab)

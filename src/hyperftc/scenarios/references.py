@@ -28,10 +28,28 @@ class Scenario:
     fn: Callable[[np.ndarray], np.ndarray]
     description: str = ""
     default_duration: float = 500.0
+    _tables: dict = dataclasses.field(default_factory=dict, init=False, repr=False,
+                                      compare=False)
 
     def __call__(self, t) -> np.ndarray:
         t = np.atleast_1d(np.asarray(t, dtype=float))
         return self.fn(t)
+
+    def table(self, n: int, dt: float) -> np.ndarray:
+        """The reference at t = k dt, k = 0..n, read-only.
+
+        The last few grids are kept, so the runs of a sweep or a campaign evaluate their
+        shared reference once (for the manoeuvre that is ~1.5 ms of a ~20 ms run).
+        """
+        key = (int(n), float(dt))
+        tab = self._tables.get(key)
+        if tab is None:
+            tab = np.ascontiguousarray(self(np.arange(key[0] + 1) * key[1]), dtype=float)
+            tab.setflags(write=False)
+            if len(self._tables) >= 4:
+                self._tables.pop(next(iter(self._tables)))
+            self._tables[key] = tab
+        return tab
 
     def initial(self) -> tuple[float, float, float]:
         """(V, h, gamma) at t = 0: the trim point a run starts from."""
@@ -189,6 +207,7 @@ def from_table(path: str | Path, name: str | None = None) -> Scenario:
 
 
 SCENARIOS: dict[str, Callable[[], Scenario]] = {"cruise": cruise, "maneuver": maneuver}
+_BUILT_IN: dict[str, Scenario] = {}
 
 
 def get_scenario(spec: "str | Scenario") -> Scenario:
@@ -199,7 +218,9 @@ def get_scenario(spec: "str | Scenario") -> Scenario:
     if key == "manoeuvre":
         key = "maneuver"
     if key in SCENARIOS:
-        return SCENARIOS[key]()
+        if key not in _BUILT_IN:  # one instance per name, so its reference tables are reused
+            _BUILT_IN[key] = SCENARIOS[key]()
+        return _BUILT_IN[key]
     if key.endswith(".csv"):
         return from_table(spec)
     raise ConfigError(f"unknown scenario {spec!r}; choose from {', '.join(SCENARIOS)} "

@@ -155,7 +155,7 @@ def run_arrays(scenario, controller, faults=(), duration=None, dt=0.01, vehicle=
     faults = parse_faults(faults)
     fault_arr = pack_faults(faults, duration)
     t = np.arange(n + 1) * dt
-    refs = np.ascontiguousarray(scen(t))
+    refs = scen.table(n, dt)
     V0, h0, g0 = scen.initial()
     trim = vehicle.trim(V0, h0, g0)
     x0 = trim.state.copy()
@@ -225,7 +225,7 @@ def to_dataset(raw: RawRun, noise=None, seed=None, settling_time=0.0, nominal_gi
         data[name] = ("time", raw.xs[:, i])
     data["alpha"] = ("time", raw.xs[:, X.theta] - raw.xs[:, X.gamma])
     for i, name in enumerate(REF_NAMES):
-        data[name] = ("time", raw.refs[:, i])
+        data[name] = ("time", raw.refs[:, i].copy())  # the scenario's table is shared, read-only
     data["V_error"] = ("time", raw.xs[:, X.V] - raw.refs[:, 0])
     data["h_error"] = ("time", raw.xs[:, X.h] - raw.refs[:, 2])
     for i, name in enumerate(("phi_cmd", "phi_position", "phi_applied",
