@@ -565,3 +565,45 @@ def test_plant_step_limit():
     # a thin atmosphere model makes the density series the binding limit
     thin = Vehicle(params.replace(hs=5000.0))
     assert "density" in max_plant_step(thin.params)[1]
+
+
+# ----------------------------------------------------------------------------- metrics
+
+def test_hf_content_against_a_synthetic_signal():
+    from hyperftc.simulation.metrics import _linear_fit, hf_content
+
+    dt = 0.01
+    t = np.arange(50001) * dt
+    slow, fast = 0.3 * np.sin(2.0 * t), 0.1 * np.sin(40.0 * t)
+    s = 5.0 + 0.02 * t + slow + fast  # the ramp must not count
+    k = np.arange(s.size)
+    np.testing.assert_allclose(_linear_fit(s), np.polyval(np.polyfit(k, s, 1), k), atol=1e-12)
+    frac, rms = hf_content(s, dt, 15.0)
+    assert rms == pytest.approx(0.1 / math.sqrt(2.0), rel=2e-3)
+    assert frac == pytest.approx(0.1**2 / (0.1**2 + 0.3**2), rel=5e-3)
+    assert hf_content(s[:5], dt, 15.0) == (0.0, 0.0)
+
+
+def test_metrics_window_and_nan_rows():
+    from hyperftc.simulation.metrics import compute_metrics
+
+    n = 1001
+    t = np.arange(n) * 0.01
+    xs = np.zeros((n, 11))
+    xs[:, 0] = 8000.0
+    xs[:, 1] = 80000.0
+    xs[:100, 1] += 50.0  # an altitude error before t = 1 s only
+    xs[500, 1] += 3.0
+    refs = np.zeros((n, 5))
+    refs[:, 0], refs[:, 2] = 8000.0, 80000.0
+    us = np.zeros((n, 6))
+    us[-1] = np.nan  # a diverged run's last row
+    lims = (0.05, 1.5, -0.35, 0.35)
+    m0 = compute_metrics(t, xs, us, refs, "diverged", lims)
+    m1 = compute_metrics(t, xs, us, refs, "diverged", lims, settling_time=1.0)
+    assert m0["max_abs_altitude_error"] == 50.0 and m1["max_abs_altitude_error"] == 3.0
+    assert m1["rms_altitude_error"] == pytest.approx(3.0 / math.sqrt(n - 100))
+    assert m0["elevator_effort_rms_deg"] == 0.0 and math.isfinite(m0["elevator_rate_rms_dps"])
+    assert m0["elevator_saturation_fraction"] == 0.0
+    far = compute_metrics(t, xs, us, refs, "ok", lims, settling_time=1e6)  # window empty: all rows
+    assert far["max_abs_altitude_error"] == 50.0

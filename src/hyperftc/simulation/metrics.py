@@ -23,6 +23,20 @@ METRIC_NAMES = (
 )
 
 
+def _linear_fit(s: np.ndarray) -> np.ndarray:
+    """The least-squares line through s[k] against k = 0..n-1, in closed form."""
+    n = s.size
+    k = np.arange(n, dtype=float)
+    kc = k - 0.5 * (n - 1)  # centred abscissa: sum(kc) = 0
+    slope = float(np.dot(kc, s)) / float(np.dot(kc, kc))
+    return s.mean() + slope * kc
+
+
+def _finite(a: np.ndarray) -> np.ndarray:
+    """``a`` itself when every entry is finite (the usual case), else its finite entries."""
+    return a if np.isfinite(a).all() else a[np.isfinite(a)]
+
+
 def _detrended_spectrum(signal, dt: float):
     """rfft of the linearly detrended finite samples, zero-padded to a fast FFT length."""
     from scipy import fft
@@ -31,8 +45,7 @@ def _detrended_spectrum(signal, dt: float):
     s = s[np.isfinite(s)]
     if s.size < 8:
         return None
-    k = np.arange(s.size)
-    s = s - np.polyval(np.polyfit(k, s, 1), k)
+    s = s - _linear_fit(s)
     n = fft.next_fast_len(s.size, real=True)
     return fft.rfft(s, n=n), 2 * np.pi * fft.rfftfreq(n, dt), s.size, n
 
@@ -77,26 +90,28 @@ def compute_metrics(t, xs, us, refs, status: str, limits, settling_time: float =
     n = len(t)
     t_end = float(t[-1]) if n else 0.0
     dt = float(t[1] - t[0]) if n > 1 else 0.0
-    sel = t >= settling_time
-    if not np.any(sel):
-        sel = np.ones(n, bool)
-    eV = xs[sel, X.V] - refs[sel, 0]
-    eh = xs[sel, X.h] - refs[sel, 2]
+    i0 = int(np.searchsorted(t, settling_time))  # t increases: judge rows i0.. (all if none)
+    if i0 >= n:
+        i0 = 0
+    eV = xs[i0:, X.V] - refs[i0:, 0]
+    eh = xs[i0:, X.h] - refs[i0:, 2]
     de = us[:, 4]
     ok = np.isfinite(de)
-    de_ok = de[ok]
-    phi_ok = us[ok, 1]
+    if ok.all():
+        de_ok, phi_ok = de, us[:, 1]
+    else:
+        de_ok, phi_ok = de[ok], us[ok, 1]
     lo_phi, hi_phi, lo_de, hi_de = limits
     tol = 1e-9
 
     hf = hf_content(de_ok, dt, hf_cutoff) if dt else (0.0, 0.0)
 
     def mx(a):
-        a = np.abs(a[np.isfinite(a)])
-        return float(a.max()) if a.size else math.nan
+        a = _finite(a)
+        return float(np.abs(a).max()) if a.size else math.nan
 
     def rms(a):
-        a = a[np.isfinite(a)]
+        a = _finite(a)
         return float(np.sqrt(np.mean(a * a))) if a.size else math.nan
 
     out = {
