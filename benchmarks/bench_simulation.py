@@ -149,12 +149,14 @@ def main(argv=None) -> int:
 
     rows = []  # (label, seconds per 500 s run)
     loop_ms = {}
+    api_ms = {}
     for c in ("pid", "l1"):
         s = best_of(loop_only_args(c), rep)
         rows.append((f"(a) compiled loop only, run_closed_loop, {c}", s))
         loop_ms[c] = 1e3 * s
         s = best_of(lambda: run_arrays("maneuver", c, duration=500.0), rep)
         rows.append((f"(a) compiled loop, run_arrays, {c}", s))
+        api_ms[c] = 1e3 * s
         s = best_of(lambda: simulate("maneuver", c, duration=500.0), rep)
         rows.append((f"(a) compiled loop + Dataset, simulate, {c}", s))
 
@@ -214,11 +216,13 @@ def main(argv=None) -> int:
           "slow every row alike; the ratios are the robust numbers)")
     print()
     worst = max(loop_ms.values())
+    worst_api = max(api_ms.values())
     ratio = min(py[c] / (loop_ms[c] / 1e3) for c in ("pid", "l1"))
     ok1 = worst <= 20.0
     ok2 = ratio >= 200.0
     print("issue targets:")
-    print(f"  <= 20 ms per 500 s run (compiled loop): {worst:.1f} ms -> {'MET' if ok1 else 'NOT MET'}")
+    print(f"  <= 20 ms per 500 s run (compiled loop): {worst:.1f} ms -> {'MET' if ok1 else 'NOT MET'}"
+          f"  (with run_arrays' set-up: {worst_api:.1f} ms)")
     print(f"  >= 200x faster than plain Python:       {ratio:.0f}x -> {'MET' if ok2 else 'NOT MET'}")
     return 0
 
