@@ -46,9 +46,8 @@ from hyperftc.vehicle.parameters import X
  LP_ASIG, LP_THR) = range(24)
 LOOP_P = 24
 # --- layout of one scalar L1 loop (state) ----------------------------------------------
-(LS_XHAT, LS_SIG, LS_OM, LS_REG_U, LS_REG_1, LS_OUT0, LS_OUT1, LS_Z, LS_ZD, LS_CHI, LS_UPREV,
- LS_SIGF, LS_UBL, LS_GAIN) = range(14)
-LOOP_S = 14
+(LS_XHAT, LS_SIG, LS_OM, LS_Z, LS_ZD, LS_CHI, LS_UPREV, LS_SIGF, LS_UBL, LS_GAIN) = range(10)
+LOOP_S = 10
 
 PV = G.END  # velocity loop parameters
 PQ = G.END + LOOP_P  # pitch loop parameters
@@ -192,8 +191,6 @@ class L1(Controller):
         V0, Vc, Q0, Qc, G0, Ga, de_eq, _ = control_terms(x0, u0[0], lo, hi, nominal.packed)
         cs[SV + LS_UPREV] = Vc * u0[0]
         cs[SQ + LS_UPREV] = Qc * u0[1]
-        cs[SV + LS_REG_1] = 1.0
-        cs[SQ + LS_REG_1] = 1.0
 
 
 @kernel(inline=True)
@@ -208,7 +205,6 @@ def l1_loop(cp, b, cs, s, e, u_bl, eff_div):
     if cp[b + LP_LAW] == 0.0:
         # blocks.gradient_update with theta = [sigma, omega] and regressor = [u, 1], unrolled
         u = cs[s + LS_UPREV]
-        cs[s + LS_REG_U] = u
         P = cp[b + LP_P]
         Ts = cp[0]
         g_sig = cp[b + LP_G_SIG]
