@@ -28,7 +28,7 @@ import pytest
 
 from hyperftc.errors import StateError
 from hyperftc.numerics import kernel, pure_python
-from hyperftc.trig import ANGLE_LIMIT, sincos, sincos2
+from hyperftc.trig import ANGLE_LIMIT, sincos
 from hyperftc.vehicle import Vehicle, X
 
 
@@ -88,7 +88,6 @@ def test_compiled_and_python_agree():
         s, c = sincos(x)
         ps, pc = py(float(x))
         assert abs(s - ps) <= np.spacing(abs(ps)) and abs(c - pc) <= np.spacing(pc)
-    assert sincos2(0.1, -0.2) == (*sincos(0.1), *sincos(-0.2))
 
 
 def test_complex_step_gives_the_derivatives():

@@ -4,7 +4,7 @@ The equations of motion need sin and cos of the angle of attack and of the fligh
 angle at every RK4 stage and every controller sample; glibc's ``sincos`` was about a
 quarter of a closed-loop run.  The model's angles are small (its aerodynamic fits are
 polynomials in alpha about a fraction of a degree, and the simulator stops a run whose
-angles leave :data:`ANGLE_LIMIT`), so :func:`sincos2` evaluates the minimax polynomials
+angles leave :data:`ANGLE_LIMIT`), so :func:`sincos` evaluates the minimax polynomials
 of fdlibm's ``__kernel_sin`` / ``__kernel_cos`` (Sun Microsystems, 1993; the same
 coefficients are in FreeBSD msun and musl) with no argument reduction and no branch.
 
@@ -52,10 +52,3 @@ def sincos(x):
     c = c1 + (((1.0 - c1) - hz) + z * rc)  # 1 - z/2 + z rc, with the rounding of 1 - z/2 kept
     return s, c
 
-
-@kernel(inline=True)
-def sincos2(a, b):
-    """``(sin a, cos a, sin b, cos b)`` by :func:`sincos`."""
-    sa, ca = sincos(a)
-    sb, cb = sincos(b)
-    return sa, ca, sb, cb

@@ -14,6 +14,7 @@ from hyperftc.faults.actuators import actuator_table
 from hyperftc.faults.models import Fault, pack_faults, parse_faults
 from hyperftc.scenarios.references import REF_NAMES, Scenario, get_scenario
 from hyperftc.simulation import loop
+from hyperftc.vehicle.dynamics import DENSITY_STEP_MAX
 from hyperftc.vehicle.model import Vehicle
 from hyperftc.vehicle.parameters import N_STATES, STATE_NAMES, X
 
@@ -95,8 +96,6 @@ def max_plant_step(params) -> tuple[float, str]:
       for |dh| / hs <= ``DENSITY_STEP_MAX`` (:func:`~hyperftc.vehicle.dynamics.density_step`);
       with |h_dot| <= 1.5 V_max that is h <= 0.05 hs / (1.5 V_max) (0.0475 s).
     """
-    from hyperftc.vehicle.dynamics import DENSITY_STEP_MAX
-
     elastic = 2.8 / max(params.omega1, params.omega2, params.omega3)
     density = DENSITY_STEP_MAX * params.hs / (1.5 * params.V_max)
     if elastic <= density:

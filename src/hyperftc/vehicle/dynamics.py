@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from hyperftc.numerics import kernel
-from hyperftc.trig import sincos2
+from hyperftc.trig import sincos
 from hyperftc.vehicle.parameters import N_STATES, P, X
 
 
@@ -126,7 +126,8 @@ def derivative_terms_rho(x, u, p, rho):
     alpha = x[X.theta] - gamma
     inv_m = p[P.inv_m]
     g = p[P.g]
-    sa, ca, sg, cg = sincos2(alpha, gamma)
+    sa, ca = sincos(alpha)
+    sg, cg = sincos(gamma)
     w1 = p[P.omega1]
     w2 = p[P.omega2]
     w3 = p[P.omega3]
@@ -220,7 +221,8 @@ def control_terms(x, phi, de_min, de_max, p):
     de = min(max(-M / qSc, de_min), de_max)
     D = D + qS * (p[P.CD_delta_e2] * de * de + p[P.CD_delta_e] * de)
     L = L + qS * p[P.CL_delta_e] * de
-    sa, ca, sg, cg = sincos2(alpha, gamma)
+    sa, ca = sincos(alpha)
+    sg, cg = sincos(gamma)
     V0 = ((T - qS * ct_phi * phi) * ca - D) * inv_m - p[P.g] * sg
     Vc = qS * ct_phi * ca * inv_m
     inv_V = 1.0 / V
