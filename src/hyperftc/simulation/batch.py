@@ -103,7 +103,6 @@ def _conditions(spec):
 def run_case(case: Case | Mapping) -> dict:
     """Run one case; returns ``{"key", "status", "reason", metrics...}`` (never raises for
     a failed run; raises :class:`HyperftcError` only for a malformed case)."""
-    from hyperftc.simulation.metrics import compute_metrics
     from hyperftc.simulation.simulate import run_arrays
 
     if not isinstance(case, Case):
@@ -111,16 +110,14 @@ def run_case(case: Case | Mapping) -> dict:
     args = build(case)
     out: dict = {"key": case.key()}
     try:
-        raw = run_arrays(**args)
+        raw = run_arrays(**args, history=False, settling_time=case.settling_time)
     except HyperftcError as exc:
         # e.g. the uncertain plant has no trim within the limits: the run cannot start
         if type(exc).__name__ in ("TrimError", "StateError"):
             out.update({"status": "error", "reason": str(exc), "t_end": 0.0, "completed": False})
             return out
         raise
-    m = compute_metrics(raw.t, raw.xs, raw.us, raw.refs, raw.status, raw.limits, case.settling_time,
-                        rate_limit_dps=raw.conditions.elevator_rate_limit_dps)
-    out.update(m)
+    out.update(raw.metrics())  # accumulated by the loop: no history is kept
     out["reason"] = raw.reason
     return out
 

@@ -24,6 +24,7 @@ from hyperftc.faults.actuators import actuate, actuator_state, delay_line
 from hyperftc.faults.sensors import sense, sensor_mode, sensor_table
 from hyperftc.numerics import kernel, pure_python, specialise
 from hyperftc.scenarios.references import R
+from hyperftc.simulation.streaming import accumulate, new_accumulator
 from hyperftc.trig import ANGLE_LIMIT
 from hyperftc.vehicle.dynamics import rk4_step
 from hyperftc.vehicle.parameters import N_STATES, P, X
@@ -57,7 +58,8 @@ N_OUT = O_LOG + N_LOG
 
 
 def new_output(rows: int) -> np.ndarray:
-    """An output block for :func:`run_closed_loop` (its rows are written by the loop)."""
+    """An output block for :func:`run_closed_loop` (its rows are written by the loop; a
+    block shorter than the run keeps the last rows' data in its last row)."""
     return np.empty((rows, N_OUT))
 
 
@@ -99,7 +101,8 @@ def sample_loop(step, compiled: bool = True):
 
 
 def run_closed_loop(step, x0, u0, p, pn, cp, cs, refs, faults, act, noise, dt, n_sub, bounds, out,
-                    compiled: bool = True, delay=None, sensors=None, sensor_draws=None):
+                    compiled: bool = True, delay=None, sensors=None, sensor_draws=None,
+                    acc=None, de_col=None):
     """Simulate ``refs.shape[0] - 1`` samples into ``out``; returns ``(status, n_rows)``.
 
     ``step`` is the controller's kernel (``type(controller).step``), sampled with
@@ -109,6 +112,12 @@ def run_closed_loop(step, x0, u0, p, pn, cp, cs, refs, faults, act, noise, dt, n
     effectiveness and the controller log.  One block keeps the writes of a sample
     together, and one allocation per run lets the allocator reuse memory from run to run.
     Rows beyond ``n_rows`` are left untouched.  ``cs`` is updated in place.
+
+    The run's metrics are accumulated as it goes into ``acc``
+    (:func:`~hyperftc.simulation.streaming.new_accumulator`; default: a throw-away one), so
+    a run need not keep its history: with a one-row ``out`` (every sample writes its last
+    row) only ``acc`` and, if given, ``de_col`` (the elevator position at each sample, NaN
+    on a row without controls: the input of the high-frequency content) are kept.
 
     ``act`` is the actuator table (:func:`~hyperftc.faults.actuators.actuator_table`, built
     for the plant step ``dt / n_sub``); ``delay`` the transport delay of each channel in
@@ -125,8 +134,13 @@ def run_closed_loop(step, x0, u0, p, pn, cp, cs, refs, faults, act, noise, dt, n
     buf[1, :] = u_meas[1]
     sens = sensor_table() if sensors is None else sensors
     draws = np.zeros((0, faults.shape[0])) if sensor_draws is None else sensor_draws
+    if acc is None:
+        acc = new_accumulator(math.inf, (0.0, 0.0, 0.0, 0.0))
+    col = np.empty(0) if de_col is None else de_col
+    if col.shape[0] and col.shape[0] < refs.shape[0]:
+        raise ValueError("de_col is shorter than the run")
     fn = sample_loop(step, compiled)
-    return fn(x, p, pn, cp, cs, refs, faults, act, noise, float(dt), int(n_sub), bounds, out,
+    return fn(x, p, pn, cp, cs, refs, faults, act, noise, float(dt), int(n_sub), bounds, out, acc, col,
               np.empty_like(x), np.empty_like(x), np.zeros(2), np.zeros(2), np.zeros(2), u_meas,
               np.full(faults.shape[0], np.nan), actuator_state(u_meas), np.ones(2),
               lengths, buf, np.zeros(2, dtype=np.int64), np.zeros(2), sens, x.copy(), draws,
@@ -134,7 +148,7 @@ def run_closed_loop(step, x0, u0, p, pn, cp, cs, refs, faults, act, noise, dt, n
 
 
 def _run_samples(x, p, pn, cp, cs, refs, faults, act, noise, dt, n_sub, bounds,
-                 out, xm, tmp, u_cmd, u_pos, u_app, u_meas, fstate, act_state, u_eff,
+                 out, acc, de_col, xm, tmp, u_cmd, u_pos, u_app, u_meas, fstate, act_state, u_eff,
                  lengths, buf, head, u_del, sens, sstate, draws, has_delay, smode):
     """The sample loop of :func:`run_closed_loop`, on work arrays it was given.
 
@@ -144,12 +158,14 @@ def _run_samples(x, p, pn, cp, cs, refs, faults, act, noise, dt, n_sub, bounds,
     must not allocate.
     """
     n_steps = refs.shape[0] - 1
+    last = out.shape[0] - 1
+    keep_de = de_col.shape[0] > 0
     h = dt / n_sub
     status = 0
     for k in range(n_steps + 1):
         t = k * dt
         ref = refs[k]
-        row = out[k]
+        row = out[min(k, last)]
         for i in range(N_STATES):
             row[O_X + i] = x[i]
         status = check_state(x, ref, p, bounds)
@@ -157,6 +173,9 @@ def _run_samples(x, p, pn, cp, cs, refs, faults, act, noise, dt, n_sub, bounds,
             # no controller sample at the failing state: flag the rest of its row as NaN
             for j in range(O_U, N_OUT):
                 row[j] = np.nan
+            accumulate(acc, t, x, ref, np.nan, np.nan, np.nan)
+            if keep_de:
+                de_col[k] = np.nan
             return status, k + 1
         sense(k, t, x, noise, sens, sstate, faults, fstate, draws, xm, smode)
         log = row[O_LOG:N_OUT]
@@ -166,6 +185,9 @@ def _run_samples(x, p, pn, cp, cs, refs, faults, act, noise, dt, n_sub, bounds,
         if not (math.isfinite(u_cmd[0]) and math.isfinite(u_cmd[1])):
             for j in range(O_U, O_LOG):
                 row[j] = np.nan
+            accumulate(acc, t, x, ref, np.nan, np.nan, np.nan)
+            if keep_de:
+                de_col[k] = np.nan
             return 7, k + 1
         for s in range(n_sub):
             u_in = u_cmd
@@ -182,6 +204,9 @@ def _run_samples(x, p, pn, cp, cs, refs, faults, act, noise, dt, n_sub, bounds,
                 row[O_U + C_DE_APP] = u_app[1]
                 row[O_F] = u_eff[0]
                 row[O_F + 1] = u_eff[1]
+                accumulate(acc, t, x, ref, u_pos[0], u_pos[1], u_cmd[1])
+                if keep_de:
+                    de_col[k] = u_pos[1]
                 if k == n_steps:
                     break
             rk4_step(x, u_app, p, h, tmp)

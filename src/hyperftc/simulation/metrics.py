@@ -6,7 +6,8 @@ import math
 
 import numpy as np
 
-from hyperftc.vehicle.parameters import X
+from hyperftc.numerics import kernel
+from hyperftc.simulation.streaming import accumulate, finalize, new_accumulator
 
 #: Default start of the window in which tracking errors are judged (s after t = 0).
 SETTLING_TIME = 0.0
@@ -108,77 +109,47 @@ def hf_rms(signal: np.ndarray, dt: float, cutoff: float) -> float:
     return hf_content(signal, dt, cutoff)[1]
 
 
+@kernel
+def _accumulate_rows(acc, t, xs, refs, phi, de, de_cmd):
+    """Every row of a run's history through the loop's own accumulator, in sample order."""
+    for k in range(t.shape[0]):
+        accumulate(acc, t[k], xs[k], refs[k], phi[k], de[k], de_cmd[k])
+
+
 def compute_metrics(t, xs, us, refs, status: str, limits, settling_time: float = SETTLING_TIME,
                     hf_cutoff: float = 15.0, rate_limit_dps: float = 0.0) -> dict:
     """Metrics of one run from its arrays (rows up to the last valid one).
 
-    Tracking errors are judged from ``settling_time`` on; the elevator's high-frequency
-    content is what lies above ``hf_cutoff`` rad/s (15: below the first elastic mode,
-    21 rad/s, above the guidance loops).  The commanded elevator rate (rms, and the
-    fraction of samples above ``rate_limit_dps``, the rate limit of the conditions in
-    force; 0 = none) is judged over the same window: the inputs of :func:`within_rate_limit`.
+    Tracking errors are judged from ``settling_time`` on (every row when no row is that
+    late); the elevator's high-frequency content is what lies above ``hf_cutoff`` rad/s
+    (15: below the first elastic mode, 21 rad/s, above the guidance loops).  The commanded
+    elevator rate (rms, and the fraction of samples above ``rate_limit_dps``, the rate limit
+    of the conditions in force; 0 = none) is judged over the same window: the inputs of
+    :func:`within_rate_limit`.  Effort, rates and saturation count every row with finite
+    controls.
+
+    The rows go through the accumulator the compiled loop fills as it runs
+    (:mod:`hyperftc.simulation.streaming`), so these are, to the bit, the metrics of a run
+    that kept no history.
 
     ``us`` columns: phi_cmd, phi_position, phi_applied, delta_e_cmd, delta_e_position,
     delta_e_applied; ``limits`` = (phi_min, phi_max, de_min, de_max) in rad.
     """
-    n = len(t)
-    t_end = float(t[-1]) if n else 0.0
-    dt = float(t[1] - t[0]) if n > 1 else 0.0
-    i0 = int(np.searchsorted(t, settling_time))  # t increases: judge rows i0.. (all if none)
-    if i0 >= n:
-        i0 = 0
-    eV = xs[i0:, X.V] - refs[i0:, 0]
-    eh = xs[i0:, X.h] - refs[i0:, 2]
-    de = us[:, 4]
-    cmd_rate = np.degrees(np.diff(_finite(us[i0:, 3]))) / dt if dt else np.zeros(0)
-    ok = np.isfinite(de)
-    if ok.all():
-        de_ok, phi_ok = de, us[:, 1]
-    else:
-        de_ok, phi_ok = de[ok], us[ok, 1]
-    lo_phi, hi_phi, lo_de, hi_de = limits
-    tol = 1e-9
+    t = np.ascontiguousarray(t, dtype=float)
+    dt = float(t[1] - t[0]) if t.size > 1 else 0.0
+    acc = new_accumulator(settling_time, limits, rate_limit_dps=rate_limit_dps, dt=dt)
+    if t.size:
+        _accumulate_rows(acc, t, np.ascontiguousarray(xs, dtype=float),
+                         np.ascontiguousarray(refs, dtype=float),
+                         *(np.ascontiguousarray(us[:, j], dtype=float) for j in (1, 4, 3)))
+    return finalize(acc, status, dt, elevator_hf(us[:, 4], dt, hf_cutoff))
 
-    hf = hf_content(de_ok, dt, hf_cutoff) if dt else (0.0, 0.0)
 
-    def mx(a):
-        a = _finite(a)
-        return float(np.abs(a).max()) if a.size else math.nan
-
-    def rms(a):
-        a = _finite(a)
-        return float(np.sqrt(np.mean(a * a))) if a.size else math.nan
-
-    out = {
-        "status": status,
-        "t_end": t_end,
-        "completed": status == "ok",
-        "max_abs_velocity_error": mx(eV),
-        "rms_velocity_error": rms(eV),
-        "max_abs_altitude_error": mx(eh),
-        "rms_altitude_error": rms(eh),
-        "final_abs_velocity_error": float(abs(eV[-1])) if eV.size else math.nan,
-        "final_abs_altitude_error": float(abs(eh[-1])) if eh.size else math.nan,
-        "max_abs_flight_path_angle": mx(xs[:, X.gamma]),
-        "max_abs_alpha_deg": math.degrees(mx(xs[:, X.theta] - xs[:, X.gamma])),
-        "elevator_effort_rms_deg": math.degrees(rms(de_ok - de_ok[0])) if de_ok.size else math.nan,
-        "elevator_rate_rms_dps": math.degrees(rms(np.diff(de_ok) / dt)) if de_ok.size > 1 and dt else math.nan,
-        "elevator_hf_fraction": hf[0],
-        "elevator_hf_rms_deg": math.degrees(hf[1]),
-        "phi_effort_rms": rms(phi_ok - phi_ok[0]) if phi_ok.size else math.nan,
-        "elevator_saturation_fraction": float(np.mean((de_ok <= lo_de + tol) | (de_ok >= hi_de - tol)))
-        if de_ok.size else math.nan,
-        "phi_saturation_fraction": float(np.mean((phi_ok <= lo_phi + tol) | (phi_ok >= hi_phi - tol)))
-        if phi_ok.size else math.nan,
-        "max_abs_eta1": mx(xs[:, X.eta1]),
-        "max_abs_eta2": mx(xs[:, X.eta2]),
-        "max_abs_eta3": mx(xs[:, X.eta3]),
-        "elevator_cmd_rate_rms_dps": rms(cmd_rate) if cmd_rate.size else math.nan,
-        "elevator_rate_limit_dps": float(rate_limit_dps),
-        "elevator_rate_excess_fraction": float(np.mean(np.abs(cmd_rate) > rate_limit_dps))
-        if rate_limit_dps > 0.0 and cmd_rate.size else 0.0,
-    }
-    return out
+def elevator_hf(de, dt: float, cutoff: float = 15.0) -> tuple[float, float]:
+    """(fraction, rms) of the elevator positions ``de`` above ``cutoff`` rad/s (NaN rows,
+    where a run stopped, left out); (0, 0) without a sample time."""
+    de = np.asarray(de, float)
+    return hf_content(_finite(de), dt, cutoff) if dt else (0.0, 0.0)
 
 
 def metrics_from_dataset(ds, settling_time: float = SETTLING_TIME, hf_cutoff: float = 15.0,
@@ -190,7 +161,9 @@ def metrics_from_dataset(ds, settling_time: float = SETTLING_TIME, hf_cutoff: fl
     xs = np.stack([ds[n].values for n in STATE_NAMES], axis=1)
     us = np.stack([ds[n].values for n in ("phi_cmd", "phi_position", "phi_applied",
                                           "delta_e_cmd", "delta_e_position", "delta_e_applied")], axis=1)
-    refs = np.stack([ds["V_ref"].values, ds["V_ref"].values * 0, ds["h_ref"].values], axis=1)
+    from hyperftc.scenarios.references import REF_NAMES
+
+    refs = np.stack([ds[n].values for n in REF_NAMES], axis=1)
     limits = tuple(ds.attrs[k] for k in ("phi_min", "phi_max", "delta_e_min", "delta_e_max"))
     if rate_limit_dps is None:
         import json

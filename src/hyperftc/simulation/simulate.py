@@ -13,6 +13,7 @@ from hyperftc.errors import ConfigError
 from hyperftc.faults.models import Fault, pack_faults, parse_faults
 from hyperftc.scenarios.references import REF_NAMES, Scenario, get_scenario
 from hyperftc.simulation import loop
+from hyperftc.simulation.streaming import new_accumulator
 from hyperftc.vehicle.dynamics import DENSITY_STEP_MAX
 from hyperftc.vehicle.model import Vehicle
 from hyperftc.vehicle.parameters import N_STATES, STATE_NAMES, X
@@ -144,6 +145,19 @@ class RawRun:
     vehicle: Any = None
     nominal: Any = None
     conditions: Any = None
+    acc: Any = None  # the metrics accumulated by the loop (simulation/streaming.py)
+    de_col: Any = None  # the elevator positions, for a run that kept no history
+    history: bool = True  # False: t, xs, us, fs, logs and refs are empty
+
+    def metrics(self, hf_cutoff: float = 15.0) -> dict:
+        """The run's metrics as the loop accumulated them (judged from the ``settling_time``
+        given to :func:`run_arrays`); equal to the bit to :func:`~hyperftc.simulation.metrics.
+        compute_metrics` on the history."""
+        from hyperftc.simulation.metrics import elevator_hf
+        from hyperftc.simulation.streaming import finalize
+
+        de = self.us[:, loop.C_DE_POS] if self.history else self.de_col
+        return finalize(self.acc, self.status, self.dt, elevator_hf(de, self.dt, hf_cutoff))
 
     @property
     def status(self) -> str:
@@ -156,9 +170,15 @@ class RawRun:
 
 def run_arrays(scenario, controller, faults=(), duration=None, dt=0.01, vehicle=None, nominal=None,
                options: SimOptions | None = None, noise: Mapping[str, float] | None = None,
-               seed: int | None = None, compiled: bool = True, conditions=None) -> RawRun:
+               seed: int | None = None, compiled: bool = True, conditions=None,
+               history: bool = True, settling_time: float = 0.0) -> RawRun:
     """Run the compiled loop and return the raw arrays and the resolved inputs (the core of
     :func:`simulate`; batches use it directly to skip the Dataset).
+
+    The loop accumulates the run's metrics, judged from ``settling_time``, as it goes
+    (:meth:`RawRun.metrics`).  ``history=False`` keeps no history (a campaign's runs): the
+    loop writes one row over and over and keeps only the elevator column, and the arrays
+    of the result are empty.
 
     ``conditions`` (:func:`~hyperftc.conditions.as_conditions`: None = ``ideal``, a preset
     name, a TOML file, a dict or a Conditions) sets the actuators, delays, sensors and the
@@ -199,17 +219,22 @@ def run_arrays(scenario, controller, faults=(), duration=None, dt=0.01, vehicle=
     rng = np.random.default_rng(cond.sensors.seed if seed is None else seed)
     noise_arr = _noise(sigmas, n + 1, rng)
     draws = sensor_noise_draws(fault_arr, n + 1, rng)
-    out = loop.new_output(n + 1)  # every row up to n_rows is written by the loop
+    phi_lim, de_lim = cond.actuators.limits(nominal.params)
+    limits = (*phi_lim, *de_lim)
+    acc = new_accumulator(float(settling_time), limits,
+                          rate_limit_dps=cond.elevator_rate_limit_dps, dt=float(dt))
+    out = loop.new_output(n + 1 if history else 1)  # every row up to n_rows is written by the loop
+    de_col = np.empty(0 if history else n + 1)
     status, rows = loop.run_closed_loop(type(ctrl).step, x0, u0, vehicle.packed, pn, cp, cs, refs,
                                         fault_arr, act, noise_arr, float(dt), int(options.n_sub),
                                         options.bounds(), out, compiled=compiled, delay=delay,
-                                        sensors=sensors, sensor_draws=draws)
+                                        sensors=sensors, sensor_draws=draws, acc=acc, de_col=de_col)
     rows = int(rows)
+    keep = rows if history else 0
     xs, us, fs, logs = loop.split_output(out)
-    phi_lim, de_lim = cond.actuators.limits(nominal.params)
-    limits = (*phi_lim, *de_lim)
-    return RawRun(t[:rows], xs[:rows], us[:rows], fs[:rows], logs[:rows], refs[:rows], int(status),
-                  limits, trim, ctrl, faults, scen, options, duration, dt, vehicle, nominal, cond)
+    return RawRun(t[:keep], xs[:keep], us[:keep], fs[:keep], logs[:keep], refs[:keep], int(status),
+                  limits, trim, ctrl, faults, scen, options, duration, dt, vehicle, nominal, cond,
+                  acc, de_col[:rows], history)
 
 
 def _noise(noise, rows, rng):
@@ -251,7 +276,7 @@ def simulate(scenario: str | Scenario = "cruise", controller: Any = "pid", fault
         check_time(d, dt)
         check_settling_time(settling_time, d)
     raw = run_arrays(scenario, controller, faults, duration, dt, vehicle, nominal, options, noise,
-                     seed, compiled, conditions)
+                     seed, compiled, conditions, settling_time=settling_time)
     return to_dataset(raw, noise, seed, settling_time, nominal_given=nominal is not None)
 
 
