@@ -1,92 +1,178 @@
-"""Throughput of a Monte Carlo campaign on the local executors and a 2-worker Dask cluster.
+"""A Monte Carlo campaign's throughput against the compiled loop's capacity on the same workers.
 
-    python benchmarks/bench_campaign.py [N] [--campaign NAME_OR_TOML] [--chunk-size C]
+    python benchmarks/bench_campaign.py --runs 1000 [--campaign robustness] [--workers 2]
+                                        [--cold] [--executors] [--json]
 
-Runs the first N runs (default 40) of a campaign (default: the packaged ``robustness``
-campaign, the paper's 500 s manoeuvre with both controllers) three times: in-process
-(1 worker), with 2 local worker processes and on a ``LocalCluster(n_workers=2,
-threads_per_worker=1)``; each into a fresh folder, so every timing includes starting the
-workers, storing the chunks and the analysis (no report).  Prints runs/s and runs/s/core,
-the ratio to the 1-worker baseline, an extrapolation to 1,000 runs x 2 controllers, and
-checks that the three result tables are identical.
+In one process and on one pool of worker processes (started once):
+
+1. **loop capacity**: a sample of the campaign's own cases (the first ``--sample`` runs, every
+   controller) is flown on the workers, and each worker times the compiled loop alone
+   (``RawRun.loop_seconds``: ``run_closed_loop``, with the metrics it accumulates, without
+   the set-up before it or the metrics after it).  Capacity = workers / mean loop time, in
+   simulations per second: what the workers could do if a campaign cost nothing but its loops;
+2. **the campaign**: ``run_campaign`` of ``--runs`` runs into a fresh folder on the same (warm)
+   workers: drawing, case building, trims, the loops, metrics, chunked Parquet storage, the
+   merged table and the analysis (no report).  Rate = simulations / wall time;
+3. the ratio campaign / capacity (the goal is >= 0.85), and the peak resident memory of this
+   process and of its workers (``getrusage``; a worker's peak is the largest of any worker).
+
+``--cold`` also times the campaign on freshly started workers (what a single command-line
+campaign pays: process start-up, imports and loading the compiled kernels from the cache).
+``--executors`` also compares in-process, local-process and Dask ``LocalCluster`` execution on
+the same runs and checks that their result tables are identical.  ``--json`` prints one JSON
+object (keys ``loop_capacity_sims_per_s``, ``campaign_sims_per_s``, ``ratio``, ``peak_rss_mb``...).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import resource
+import sys
 import tempfile
 import time
 from pathlib import Path
 
 
+def _loop_seconds(cases: list[dict]) -> list[float]:
+    """Worker side: fly each case and return the compiled loop's own wall time."""
+    from hyperftc.simulation.batch import Case, build
+    from hyperftc.simulation.simulate import run_arrays
+
+    out = []
+    for d in cases:
+        c = Case.from_dict(d)
+        raw = run_arrays(**build(c), history=False, settling_time=c.settling_time)
+        out.append(raw.loop_seconds)
+    return out
+
+
+def _rss_mb(who) -> float:
+    return resource.getrusage(who).ru_maxrss / 1024.0  # Linux: kilobytes
+
+
+def loop_capacity(campaign, runs: int, workers: int) -> dict:
+    """Mean compiled-loop time over the first ``runs`` runs' cases, on ``workers`` processes."""
+    from hyperftc.simulation.executor import run_pool
+
+    cases = [campaign.case(r, c).as_dict() for r in range(min(runs, campaign.runs))
+             for c in campaign.controllers]
+    size = max(1, -(-len(cases) // (4 * workers)))
+    chunks = [cases[i:i + size] for i in range(0, len(cases), size)]
+    times: list[float] = []
+    if workers == 1:
+        for ch in chunks:
+            times += _loop_seconds(ch)
+    else:
+        run_pool(_loop_seconds, enumerate(chunks), workers, lambda _, r: times.extend(r))
+    mean = sum(times) / len(times)
+    return {"sims": len(times), "mean_loop_ms": 1e3 * mean, "sims_per_s": workers / mean}
+
+
+def time_campaign(campaign, workers: int, tmp: Path, label: str, **kw) -> dict:
+    from hyperftc.experiments.campaign import run_campaign
+
+    out = tmp / label
+    t0 = time.perf_counter()
+    res = run_campaign(campaign, out, workers=workers, report=False, **kw)
+    wall = time.perf_counter() - t0
+    sims = campaign.runs * len(campaign.controllers)
+    return {"wall_s": wall, "sims": sims, "sims_per_s": sims / wall, "results": res.results}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("runs", nargs="?", type=int, default=40, help="runs (default 40)")
+    ap.add_argument("--runs", type=int, default=1000, help="campaign runs (default 1000)")
     ap.add_argument("--campaign", default="robustness", help="packaged name or TOML (default robustness)")
-    ap.add_argument("--chunk-size", type=int, default=None,
-                    help="runs per chunk (default: runs / 8, i.e. 4 chunks per worker)")
+    ap.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+    ap.add_argument("--sample", type=int, default=100,
+                    help="runs whose loops are timed for the capacity (default 100)")
+    ap.add_argument("--chunk-size", type=int, default=None, help="runs per chunk (default: the campaign's)")
+    ap.add_argument("--cold", action="store_true", help="also time the campaign on fresh workers")
+    ap.add_argument("--executors", action="store_true",
+                    help="also compare in-process, local processes and Dask on the same runs")
+    ap.add_argument("--json", action="store_true", help="print one JSON object")
     args = ap.parse_args(argv)
+    if args.runs < 1 or args.workers < 1 or args.sample < 1:
+        print("bench_campaign: --runs, --workers and --sample must be positive", file=sys.stderr)
+        return 2
 
-    import pandas as pd
-
-    from hyperftc.experiments.campaign import load_campaign, run_campaign
+    from hyperftc.experiments.campaign import load_campaign
     from hyperftc.simulation.batch import run_case
+    from hyperftc.simulation.executor import shared_workers
 
-    chunk = args.chunk_size or max(1, -(-args.runs // 8))
-    campaign = load_campaign(args.campaign, runs=args.runs, chunk_size=chunk)
-    n_ctrl = len(campaign.controllers)
-    print(f"campaign {campaign.name}: {campaign.runs} runs x {n_ctrl} controllers "
-          f"({', '.join(campaign.controllers)}), {campaign.scenario} {campaign.duration:g} s, "
-          f"dt {campaign.dt:g} s, {chunk} runs per chunk")
-    t = time.perf_counter()
-    for ctrl in campaign.controllers:  # load the compiled kernels (on-disk cache) once
+    kw = {"runs": args.runs}
+    if args.chunk_size:
+        kw["chunk_size"] = args.chunk_size
+    campaign = load_campaign(args.campaign, **kw)
+    say = (lambda *a: None) if args.json else (lambda *a: print(*a, flush=True))
+    say(f"campaign {campaign.name}: {campaign.runs} runs x {len(campaign.controllers)} controllers "
+        f"({', '.join(campaign.controllers)}), {campaign.scenario} {campaign.duration:g} s, "
+        f"dt {campaign.dt:g} s; {args.workers} workers")
+    for ctrl in campaign.controllers:  # compile or load the kernels into the on-disk cache first
         run_case(campaign.case(0, ctrl))
-    print(f"warm-up (kernel cache load in this process): {time.perf_counter() - t:.2f} s")
 
-    results = {}
-    rows = []
+    report: dict = {"campaign": campaign.name, "runs": campaign.runs,
+                    "controllers": list(campaign.controllers), "workers": args.workers}
     with tempfile.TemporaryDirectory(prefix="bench_campaign_") as tmp:
-        def timed(label, cores, **kw):
-            out = Path(tmp) / label.replace(" ", "_")
+        tmp = Path(tmp)
+        with shared_workers(args.workers):
             t0 = time.perf_counter()
-            res = run_campaign(campaign, out, report=False, **kw)
-            wall = time.perf_counter() - t0
-            results[label] = res.results
-            rows.append((label, cores, wall))
-            print(f"  {label:<22} {wall:8.2f} s", flush=True)
-
-        timed("local, 1 worker", 1, workers=1)
-        timed("local, 2 workers", 2, workers=2)
-        from distributed import Client, LocalCluster
-
-        t0 = time.perf_counter()
-        cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                               dashboard_address=None, silence_logs=50)
-        client = Client(cluster)
-        start = time.perf_counter() - t0
-        try:
-            timed("dask LocalCluster x2", 2, client=client)
-        finally:
-            client.close()
-            cluster.close()
-        print(f"  (cluster start-up, not included: {start:.2f} s)")
-
-    base = rows[0][2]
-    print()
-    print(f"{'executor':<22}{'wall s':>9}{'runs/s':>9}{'runs/s/core':>13}{'sims/s':>9}"
-          f"{'vs 1 worker':>13}{'1000 runs x ' + str(n_ctrl):>16}")
-    for label, cores, wall in rows:
-        rate = campaign.runs / wall
-        est = 1000 / rate
-        print(f"{label:<22}{wall:9.2f}{rate:9.2f}{rate / cores:13.2f}{rate * n_ctrl:9.2f}"
-              f"{base / wall:12.2f}x{est / 60:13.1f} min")
-    ref = results["local, 1 worker"]
-    same = all(df.equals(ref) for df in results.values())
-    for df in results.values():
-        pd.testing.assert_frame_equal(df, ref)
-    print(f"\nidentical results on all executors: {'yes' if same else 'NO'}")
-    print("(a run = one draw flown by every controller; extrapolation = 1000 / runs/s, linear)")
+            cap = loop_capacity(campaign, args.sample, args.workers)
+            say(f"loop capacity: {cap['sims_per_s']:.1f} sims/s ({cap['mean_loop_ms']:.2f} ms a loop, "
+                f"{cap['sims']} loops timed; {time.perf_counter() - t0:.1f} s incl. worker start-up)")
+            warm = time_campaign(campaign, args.workers, tmp, "warm")
+            say(f"campaign:      {warm['sims_per_s']:.1f} sims/s ({warm['sims']} sims in "
+                f"{warm['wall_s']:.1f} s, warm workers)")
+        ratio = warm["sims_per_s"] / cap["sims_per_s"]
+        report.update({"loop_capacity_sims_per_s": cap["sims_per_s"], "mean_loop_ms": cap["mean_loop_ms"],
+                       "campaign_sims_per_s": warm["sims_per_s"], "campaign_wall_s": warm["wall_s"],
+                       "ratio": ratio})
+        if args.cold:
+            cold = time_campaign(campaign, args.workers, tmp, "cold")
+            report.update({"cold_campaign_sims_per_s": cold["sims_per_s"], "cold_wall_s": cold["wall_s"],
+                           "cold_ratio": cold["sims_per_s"] / cap["sims_per_s"]})
+            say(f"campaign, fresh workers: {cold['sims_per_s']:.1f} sims/s ({cold['wall_s']:.1f} s, "
+                f"ratio {report['cold_ratio']:.2f})")
+            if not cold["results"].equals(warm["results"]):
+                say("RESULTS DIFFER between the warm and the cold campaign")
+                report["identical"] = False
+        if args.executors:
+            report["executors"] = compare_executors(campaign, tmp, warm["results"], say)
+    report["peak_rss_mb"] = max(_rss_mb(resource.RUSAGE_SELF), _rss_mb(resource.RUSAGE_CHILDREN))
+    report["peak_rss_parent_mb"] = _rss_mb(resource.RUSAGE_SELF)
+    report["peak_rss_worker_mb"] = _rss_mb(resource.RUSAGE_CHILDREN)
+    say(f"ratio campaign / loop capacity: {ratio:.2f} (goal >= 0.85)")
+    say(f"peak RSS: this process {report['peak_rss_parent_mb']:.0f} MB, "
+        f"largest worker {report['peak_rss_worker_mb']:.0f} MB")
+    if args.json:
+        print(json.dumps({k: round(v, 4) if isinstance(v, float) else v for k, v in report.items()}))
     return 0
+
+
+def compare_executors(campaign, tmp: Path, reference, say) -> dict:
+    """In-process, 2 local processes and a 2-worker Dask LocalCluster on the same runs."""
+    import pandas as pd
+    from distributed import Client, LocalCluster
+
+    rows = {}
+    for label, workers in (("in-process", 1), ("local x2", 2)):
+        r = time_campaign(campaign, workers, tmp, label.replace(" ", "_"))
+        pd.testing.assert_frame_equal(r["results"], reference)
+        rows[label] = r["sims_per_s"]
+    cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                           silence_logs=50)
+    client = Client(cluster)
+    try:
+        r = time_campaign(campaign, 2, tmp, "dask", client=client)
+        pd.testing.assert_frame_equal(r["results"], reference)
+        rows["dask LocalCluster x2"] = r["sims_per_s"]
+    finally:
+        client.close()
+        cluster.close()
+    for label, rate in rows.items():
+        say(f"  {label:<22} {rate:8.1f} sims/s  (identical results)")
+    return rows
 
 
 if __name__ == "__main__":

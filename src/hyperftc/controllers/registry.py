@@ -35,6 +35,7 @@ _CHECKED: set[str] = set()
 _CONFIGS: dict[str, tuple[str, Any]] = {}  # name -> (class name, parameters or a data file)
 _SOURCES: dict[str, str] = {}  # name -> its data file, for configurations shipped as files
 _loaded = False
+_MADE: dict = {}  # (specification, scenario) -> instance: controllers are frozen dataclasses
 
 
 def _builtins() -> None:
@@ -66,6 +67,7 @@ def register(cls: type | None = None, *, aliases: tuple[str, ...] = ()):
         raise ConfigError(f"controller name {name!r} is taken by {old.__module__}.{old.__qualname__}")
     _CLASSES[key] = cls
     _CHECKED.discard(key)
+    _MADE.clear()
     for a in aliases:
         _ALIASES[_key(a)] = key
     return cls
@@ -79,6 +81,7 @@ def register_configuration(name: str, controller: str, params: Mapping | str) ->
     if key in _CLASSES:
         raise ConfigError(f"controller name {name!r} is taken by a controller class")
     _CONFIGS[key] = (_key(controller), params)
+    _MADE.clear()
     if isinstance(params, str):
         _SOURCES[key] = params
 
@@ -121,6 +124,7 @@ def unregister(name: str) -> None:
     key = _key(name)
     _CLASSES.pop(key, None)
     _CHECKED.discard(key)
+    _MADE.clear()
     for a in [a for a, k in _ALIASES.items() if k == key]:
         del _ALIASES[a]
 
@@ -175,10 +179,27 @@ def make_controller(spec: Any, scenario: str = "cruise"):
     Parameters are passed to the class's ``from_config(scenario, **params)`` (``label``, a
     display name for studies, is dropped).
     """
+    import json
+
     from hyperftc.controllers.base import Controller
 
     if isinstance(spec, Controller):
         return spec
+    try:  # the runs of a campaign or a sweep make the same few controllers many times
+        memo = (json.dumps(spec, sort_keys=True), str(scenario))
+    except (TypeError, ValueError):
+        memo = None
+    made = _MADE.get(memo) if memo is not None else None
+    if made is None:
+        made = _make(spec, scenario)
+        if memo is not None:
+            if len(_MADE) >= 64:
+                _MADE.pop(next(iter(_MADE)))
+            _MADE[memo] = made
+    return made
+
+
+def _make(spec: Any, scenario: str):
     params: dict = {}
     if isinstance(spec, Mapping):
         params = dict(spec)

@@ -58,16 +58,20 @@ class Scenario:
         if tab is None:
             tab = np.ascontiguousarray(self(np.arange(key[0] + 1) * key[1]), dtype=float)
             tab.setflags(write=False)
-            if len(self._tables) >= 4:
-                self._tables.pop(next(iter(self._tables)))
+            grids = [k for k in self._tables if k != "initial"]
+            if len(grids) >= 4:
+                self._tables.pop(grids[0])
             self._tables[key] = tab
         return tab
 
     def initial(self) -> tuple[float, float, float]:
         """(V, h, gamma) at t = 0: the trim point a run starts from."""
-        r = self(np.array([0.0]))[0]
-        gamma = math.asin(max(-1.0, min(1.0, r[3] / r[0])))
-        return float(r[0]), float(r[2]), gamma
+        got = self._tables.get("initial")
+        if got is None:
+            r = self(np.array([0.0]))[0]
+            gamma = math.asin(max(-1.0, min(1.0, r[3] / r[0])))
+            got = self._tables["initial"] = (float(r[0]), float(r[2]), gamma)
+        return got
 
 
 def cruise(velocity: float = 8000.0, altitude: float = 80000.0) -> Scenario:

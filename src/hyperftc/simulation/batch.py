@@ -42,7 +42,7 @@ class Case:
     tag: Mapping[str, Any] = dataclasses.field(default_factory=dict)  # free labels, not hashed
 
     def as_dict(self) -> dict:
-        d = dataclasses.asdict(self)
+        d = {f.name: _plain(getattr(self, f.name)) for f in _FIELDS}
         d["faults"] = list(self.faults)
         return d
 
@@ -68,6 +68,25 @@ class Case:
         d["version"] = __version__
         text = json.dumps(d, sort_keys=True, default=str)
         return hashlib.sha1(text.encode()).hexdigest()[:20]
+
+
+_FIELDS = dataclasses.fields(Case)
+
+
+def _plain(v):
+    """A copy of ``v`` made of plain dicts, lists and tuples (what ``dataclasses.asdict`` gives,
+    without its generic machinery: a campaign builds one case per run and controller)."""
+    if isinstance(v, (str, int, float, bool)) or v is None:
+        return v
+    if isinstance(v, Mapping):
+        return {k: _plain(x) for k, x in v.items()}
+    if isinstance(v, list):
+        return [_plain(x) for x in v]
+    if isinstance(v, tuple) and not hasattr(v, "_fields"):
+        return tuple(_plain(x) for x in v)
+    if dataclasses.is_dataclass(v) and not isinstance(v, type):
+        return dataclasses.asdict(v)
+    return v
 
 
 def build(case: Case):

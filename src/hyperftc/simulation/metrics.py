@@ -56,13 +56,49 @@ def _num(v) -> float:
         return math.nan
 
 
+@kernel
+def _detrend(s, out):
+    """``out`` = ``s`` minus its least-squares line against k = 0..n-1 (centred abscissa, closed
+    form, one pass for the sums and one for the result)."""
+    n = s.shape[0]
+    c = 0.5 * (n - 1)  # centred abscissa k - c: its sum is 0
+    total = 0.0
+    num = 0.0
+    den = 0.0
+    for k in range(n):
+        d = k - c
+        total += s[k]
+        num += d * s[k]
+        den += d * d
+    mean = total / n
+    slope = num / den
+    for k in range(n):
+        out[k] = s[k] - (mean + slope * (k - c))
+
+
+@kernel
+def _split_spectrum(spec, k0, high):
+    """Power of ``spec[1:]`` in all and from bin ``k0`` on; ``high`` = ``spec`` from ``k0`` on,
+    0 below (the high-pass)."""
+    total = 0.0
+    above = 0.0
+    for k in range(spec.shape[0]):
+        z = spec[k]
+        if k >= 1:
+            pw = z.real * z.real + z.imag * z.imag
+            total += pw
+            if k >= k0:
+                above += pw
+        high[k] = z if k >= k0 else 0.0
+    return total, above
+
+
 def _linear_fit(s: np.ndarray) -> np.ndarray:
     """The least-squares line through s[k] against k = 0..n-1, in closed form."""
-    n = s.size
-    k = np.arange(n, dtype=float)
-    kc = k - 0.5 * (n - 1)  # centred abscissa: sum(kc) = 0
-    slope = float(np.dot(kc, s)) / float(np.dot(kc, kc))
-    return s.mean() + slope * kc
+    s = np.ascontiguousarray(s, dtype=float)
+    res = np.empty_like(s)
+    _detrend(s, res)
+    return s - res
 
 
 def _finite(a: np.ndarray) -> np.ndarray:
@@ -70,33 +106,27 @@ def _finite(a: np.ndarray) -> np.ndarray:
     return a if np.isfinite(a).all() else a[np.isfinite(a)]
 
 
-def _detrended_spectrum(signal, dt: float):
-    """rfft of the linearly detrended finite samples, zero-padded to a fast FFT length."""
-    from scipy import fft
-
-    s = np.asarray(signal, float)
-    s = s[np.isfinite(s)]
-    if s.size < 8:
-        return None
-    s = s - _linear_fit(s)
-    n = fft.next_fast_len(s.size, real=True)
-    return fft.rfft(s, n=n), 2 * np.pi * fft.rfftfreq(n, dt), s.size, n
-
-
 def hf_content(signal: np.ndarray, dt: float, cutoff: float) -> tuple[float, float]:
-    """(fraction of power, RMS) of the detrended signal above ``cutoff`` rad/s, one FFT."""
+    """(fraction of power, RMS) of the linearly detrended finite samples of ``signal`` above
+    ``cutoff`` rad/s: one real FFT, zero-padded to a fast length, and one inverse FFT of its
+    part above the cut-off (the RMS is taken over the signal's own samples)."""
     from scipy import fft
 
-    sp = _detrended_spectrum(signal, dt)
-    if sp is None:
+    s = np.ascontiguousarray(_finite(np.asarray(signal, float)))
+    size = s.size
+    if size < 8:
         return 0.0, 0.0
-    spec, w, size, n = sp
-    power = np.abs(spec[1:]) ** 2
-    total = power.sum()
-    frac = float(power[w[1:] > cutoff].sum() / total) if total > 0.0 else 0.0
-    high = np.where(w > cutoff, spec, 0.0)
+    d = np.empty(size)
+    _detrend(s, d)
+    n = fft.next_fast_len(size, real=True)
+    spec = fft.rfft(d, n=n)
+    w = 2 * np.pi * fft.rfftfreq(n, dt)
+    k0 = int(np.searchsorted(w, cutoff, side="right"))  # first bin above the cut-off
+    high = np.empty_like(spec)
+    total, above = _split_spectrum(spec, k0, high)
+    frac = float(above / total) if total > 0.0 else 0.0
     hp = fft.irfft(high, n=n)[:size]
-    return frac, float(np.sqrt(np.mean(hp * hp)))
+    return frac, float(math.sqrt(np.dot(hp, hp) / size))
 
 
 def hf_fraction(signal: np.ndarray, dt: float, cutoff: float) -> float:

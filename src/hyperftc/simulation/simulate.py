@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import time
 from typing import Any, Mapping
 
 import numpy as np
@@ -148,6 +149,7 @@ class RawRun:
     acc: Any = None  # the metrics accumulated by the loop (simulation/streaming.py)
     de_col: Any = None  # the elevator positions, for a run that kept no history
     history: bool = True  # False: t, xs, us, fs, logs and refs are empty
+    loop_seconds: float = 0.0  # wall time of the compiled loop alone (benchmarks/bench_campaign.py)
 
     def metrics(self, hf_cutoff: float = 15.0) -> dict:
         """The run's metrics as the loop accumulated them (judged from the ``settling_time``
@@ -225,16 +227,18 @@ def run_arrays(scenario, controller, faults=(), duration=None, dt=0.01, vehicle=
                           rate_limit_dps=cond.elevator_rate_limit_dps, dt=float(dt))
     out = loop.new_output(n + 1 if history else 1)  # every row up to n_rows is written by the loop
     de_col = np.empty(0 if history else n + 1)
+    t_loop = time.perf_counter()
     status, rows = loop.run_closed_loop(type(ctrl).step, x0, u0, vehicle.packed, pn, cp, cs, refs,
                                         fault_arr, act, noise_arr, float(dt), int(options.n_sub),
                                         options.bounds(), out, compiled=compiled, delay=delay,
                                         sensors=sensors, sensor_draws=draws, acc=acc, de_col=de_col)
+    t_loop = time.perf_counter() - t_loop
     rows = int(rows)
     keep = rows if history else 0
     xs, us, fs, logs = loop.split_output(out)
     return RawRun(t[:keep], xs[:keep], us[:keep], fs[:keep], logs[:keep], refs[:keep], int(status),
                   limits, trim, ctrl, faults, scen, options, duration, dt, vehicle, nominal, cond,
-                  acc, de_col[:rows], history)
+                  acc, de_col[:rows], history, t_loop)
 
 
 def _noise(noise, rows, rng):
