@@ -10,7 +10,8 @@ import numpy as np
 from scipy import optimize
 
 from hyperftc.errors import StateError, TrimError
-from hyperftc.vehicle.dynamics import derivatives, dynamic_pressure
+from hyperftc.numerics import kernel
+from hyperftc.vehicle.dynamics import derivatives_into, dynamic_pressure
 from hyperftc.vehicle.parameters import N_STATES, VehicleParameters, X
 
 
@@ -81,6 +82,29 @@ def _unpack(z, velocity, altitude, gamma):
     return x, np.array([phi, de])
 
 
+#: The residual's rows: the derivatives that vanish at trim.
+_ROWS = np.array([X.V, X.gamma, X.Q, X.eta1_dot, X.eta2_dot, X.eta3_dot], dtype=np.int64)
+
+
+@kernel
+def _residual(z, velocity, altitude, gamma, p, target, scale, x, d, out):
+    """The scaled trim residual at unknowns ``z`` = (alpha, delta_e, phi, eta_1..3) into
+    ``out`` (``x``, ``d``: work arrays of the state and its derivative)."""
+    for i in range(x.shape[0]):
+        x[i] = 0.0
+    x[X.V] = velocity
+    x[X.h] = altitude
+    x[X.gamma] = gamma
+    x[X.theta] = z[0] + gamma
+    x[X.eta1] = z[3]
+    x[X.eta2] = z[4]
+    x[X.eta3] = z[5]
+    u = z[1:3][::-1]  # [phi, delta_e]
+    derivatives_into(x, u, p, d)
+    for i in range(_ROWS.shape[0]):
+        out[i] = (d[_ROWS[i]] - target[i]) * scale[i]
+
+
 def trim(params: VehicleParameters, velocity: float, altitude: float,
          flight_path_angle: float = 0.0, *, check_limits: bool = True, acceleration: float = 0.0,
          flight_path_rate: float = 0.0) -> TrimPoint:
@@ -146,15 +170,16 @@ def _trim(params: VehicleParameters, velocity: float, altitude: float,
     m, V = params.m, velocity
     # residual scales: forces in units of qbar S, moment of qbar S c, modes of qbar S
     scale = np.array([m / qS, m * V / qS, params.Iyy / (qS * params.c_bar), 1 / qS, 1 / qS, 1 / qS])
-    rows = [X.V, X.gamma, X.Q, X.eta1_dot, X.eta2_dot, X.eta3_dot]
-
     target = np.zeros(6)
     target[0] = acceleration
     target[1] = flight_path_rate
+    work_x, work_d = np.empty(N_STATES), np.empty(N_STATES)
+    V, h, g = float(velocity), float(altitude), float(flight_path_angle)
 
     def residual(z):
-        x, u = _unpack(z, velocity, altitude, flight_path_angle)
-        return (derivatives(x, u, p)[rows] - target) * scale
+        out = np.empty(6)
+        _residual(np.asarray(z, dtype=np.float64), V, h, g, p, target, scale, work_x, work_d, out)
+        return out
 
     # initial guess: rigid moment balance, lift balance, modal statics
     z0 = np.array([0.01, 0.15, 0.2, 0.0, 0.0, 0.0])
