@@ -13,7 +13,7 @@ The package's modules, bottom up:
 ``sampling``        each run's draws from its own generator; the replay command line
 ``spec``            the validated :class:`Campaign` (TOML, dict, packaged campaigns)
 ``feasibility``     every run can be flown: time step, plant and faults at the extremes
-``storage``         Parquet parts + ``manifest.json`` in the campaign folder
+``storage``         Parquet parts (the record) + ``manifest.json``; lazy reading
 ``statistics``      Wilson interval, classification, sensitivity, :func:`analyse`
 ``report``          figures and ``report.html``
 ``execution``       :func:`run_campaign` in this process, local processes or on Dask
@@ -22,8 +22,8 @@ The package's modules, bottom up:
 Reproducibility: run ``i`` draws from
 ``numpy.random.default_rng(SeedSequence(seed).spawn(runs)[i])`` in the calling process, so
 results do not depend on the executor, the number of workers or the chunking.
-Durability: each finished chunk is stored at once and recorded in the manifest; running
-the same campaign into the folder again (or :func:`resume_campaign`) skips it.
+Durability: each finished chunk is stored at once as its own part (an atomic rename);
+running the same campaign into the folder again (or :func:`resume_campaign`) skips it.
 """
 
 from __future__ import annotations
@@ -43,14 +43,16 @@ from hyperftc.experiments.campaign.spec import (DEFAULT_MAX_ALTITUDE_ERROR,
                                                 resolve_campaign_path)
 from hyperftc.experiments.campaign.statistics import (DISTRIBUTION_METRICS, analyse, classify,
                                                       sensitivity, wilson_interval)
-from hyperftc.experiments.campaign.storage import FORMAT_VERSION, load_results, read_manifest
+from hyperftc.experiments.campaign.storage import (FORMAT_VERSION, load_results, open_results,
+                                                   read_columns, read_manifest, write_results)
 
 __all__ = [
     "Campaign", "CampaignError", "CampaignResult", "Criteria", "Distribution",
     "FaultDistribution", "RunDraw", "Uncertainty", "analyse", "campaign_command", "classify",
-    "load_campaign", "load_results", "packaged_campaigns", "parameter_groups",
-    "parse_distribution", "read_document", "read_manifest", "resolve_campaign_path",
+    "load_campaign", "load_results", "open_results", "packaged_campaigns", "parameter_groups",
+    "parse_distribution", "read_columns", "read_document", "read_manifest", "resolve_campaign_path",
     "resume_campaign", "run_campaign", "sensitivity", "wilson_interval", "write_report",
+    "write_results",
     "DEFAULT_MAX_VELOCITY_ERROR", "DEFAULT_MAX_ALTITUDE_ERROR", "DISTRIBUTIONS",
     "DISTRIBUTION_METRICS", "FORMAT_VERSION", "MAX_RUNS", "NORMAL_TRUNCATION",
 ]

@@ -1,10 +1,13 @@
-"""Campaign storage: a folder of Parquet parts recorded in a manifest.
+"""Campaign storage: a folder of Parquet parts; the parts are the record of what is done.
 
 Each finished chunk (a contiguous range of runs, every controller) is written at once as
-``DIR/parts/part-START-STOP.parquet`` and recorded in ``DIR/manifest.json``, both
-atomically (:func:`hyperftc.fileio.atomic_write`).  Re-running the same campaign into
-``DIR`` skips the chunks already recorded; a different campaign in the same folder is an
-error; a lock file keeps two processes out of one folder.
+``DIR/parts/part-START-STOP.parquet`` (atomically, :func:`hyperftc.fileio.atomic_write`):
+a part that exists under its final name is a finished chunk.  ``DIR/manifest.json``
+(format 2) holds the configuration, hash and version, written when a session starts and
+ends, so per-chunk bookkeeping is one file rename.  A format-1 folder (every chunk listed
+in the manifest) is read on resume, its unlisted parts removed, and upgraded.  Re-running
+the same campaign into ``DIR`` skips the stored chunks; a different campaign in the same
+folder is an error; a lock file keeps two processes out of one folder.
 """
 
 from __future__ import annotations
@@ -12,15 +15,21 @@ from __future__ import annotations
 import datetime as _dt
 import json
 import math
+import re
 from pathlib import Path
-from typing import Mapping
+from typing import Iterator, Mapping, Sequence
 
 from hyperftc.errors import ConfigError
 from hyperftc.experiments.campaign.sampling import RunDraw
 from hyperftc.experiments.campaign.spec import Campaign, CampaignError
 from hyperftc.fileio import atomic_write, atomic_write_text, to_jsonable
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+
+#: Rows per row group of the merged ``results.parquet``.
+ROW_GROUP_ROWS = 65536
+
+_PART = re.compile(r"part-(\d{7,})-(\d{7,})\.parquet")
 
 
 def _now() -> str:
@@ -33,6 +42,33 @@ def write_parquet(df, path: Path) -> None:
         df.to_parquet(tmp, index=False)
 
 
+def part_name(start: int, stop: int) -> str:
+    """The file name of the part holding runs ``start..stop-1``."""
+    return f"part-{start:07d}-{stop:07d}.parquet"
+
+
+def _scan_parts(parts: Path) -> tuple[list[tuple[int, int]], list[Path]]:
+    """``(sorted [(start, stop)] of the parts in folder parts, other files)``."""
+    found, other = [], []
+    if parts.is_dir():
+        for p in parts.iterdir():
+            m = _PART.fullmatch(p.name)
+            if m and int(m.group(1)) < int(m.group(2)) and p.is_file():
+                found.append((int(m.group(1)), int(m.group(2))))
+            else:
+                other.append(p)
+    found.sort()
+    return found, other
+
+
+def _check_ranges(ranges: Sequence[tuple[int, int]], runs: int, where: Path) -> None:
+    prev = 0
+    for a, b in ranges:
+        if a < prev or b > runs:
+            raise CampaignError(f"{where}: part {part_name(a, b)} overlaps another part or "
+                                f"exceeds the {runs} runs; the folder was edited by hand")
+        prev = b
+
 
 class _Store:
     """The campaign folder: parts, manifest, lock."""
@@ -43,6 +79,10 @@ class _Store:
         self.manifest_path = out / "manifest.json"
         self.campaign = campaign
         self._lock_fh = None
+        self.ranges: list[tuple[int, int]] = []
+        self.n_done = 0
+        self.manifest: dict | None = None
+        self._dirty = False
 
     def lock(self):
         try:
@@ -63,9 +103,12 @@ class _Store:
             self._lock_fh = None
 
     def open(self) -> dict:
+        """Check the folder holds this campaign (or nothing), remove temporaries and
+        orphans, record the stored chunks and write the manifest."""
         from hyperftc._version import __version__
 
         h = self.campaign.hash()
+        listed = None
         if self.manifest_path.exists():
             m = read_manifest(self.out)
             if m.get("campaign_hash") != h:
@@ -74,45 +117,77 @@ class _Store:
             if m.get("hyperftc_version") != __version__:
                 raise ConfigError(f"{self.out} was started with hyperftc {m.get('hyperftc_version')}, "
                                   f"this is {__version__}; results would mix versions")
+            if "chunks" in m:  # format 1: the manifest lists the chunks; others are orphans
+                listed = {Path(v["file"]).name for v in m["chunks"].values()}
+            m = {k: v for k, v in m.items() if k not in ("chunks", "completed_chunks")}
+            m["format"] = FORMAT_VERSION
             m["config"] = self.campaign.to_dict()  # name, criteria and report settings may change
-            # drop chunks whose part file vanished: they are run again
-            m["chunks"] = {k: v for k, v in m["chunks"].items() if (self.out / v["file"]).exists()}
         else:
             if self.parts.exists() and any(self.parts.iterdir()) or (self.out / "results.parquet").exists():
                 raise ConfigError(f"{self.out} holds campaign files but no manifest.json; "
                                   "choose a new --out folder")
             m = {"format": FORMAT_VERSION, "hyperftc_version": __version__, "campaign_hash": h,
-                 "config": self.campaign.to_dict(), "created": _now(), "chunks": {}}
+                 "config": self.campaign.to_dict(), "created": _now()}
         self.parts.mkdir(parents=True, exist_ok=True)
-        listed = {Path(v["file"]).name for v in m["chunks"].values()}
-        for p in self.parts.iterdir():  # orphans (written, not recorded) and stale temporaries
-            if p.name not in listed:
-                p.unlink()
+        ranges, other = _scan_parts(self.parts)
+        if listed is not None:  # orphans of format 1: written, never recorded
+            other += [self.parts / part_name(a, b) for a, b in ranges
+                      if part_name(a, b) not in listed]
+            ranges = [(a, b) for a, b in ranges if part_name(a, b) in listed]
+        for p in other:  # stale temporaries (and orphans), never a finished part
+            if p.is_dir():
+                raise CampaignError(f"{p}: unexpected folder among the campaign's parts")
+            p.unlink()
+        _check_ranges(ranges, self.campaign.runs, self.parts)
+        self.ranges = ranges
+        self.n_done = sum(b - a for a, b in ranges)
         self.manifest = m
         self.save_manifest()
         return m
 
+    def remaining(self) -> list[int]:
+        """The runs not stored yet, in order."""
+        out, prev = [], 0
+        for a, b in self.stored_ranges():
+            out.extend(range(prev, a))
+            prev = b
+        out.extend(range(prev, self.campaign.runs))
+        return out
+
     def done_runs(self) -> set[int]:
-        done: set[int] = set()
-        for v in self.manifest["chunks"].values():
-            done.update(range(v["start"], v["stop"]))
-        return done
+        """The stored runs (a set: O(runs), for tests and small campaigns)."""
+        return {r for a, b in self.ranges for r in range(a, b)}
+
+    @property
+    def complete(self) -> bool:
+        return self.n_done == self.campaign.runs
 
     def save_manifest(self) -> None:
+        """Write the manifest (at the start and end of a session; not per chunk)."""
         m = self.manifest
         m["updated"] = _now()
-        m["completed_chunks"] = sorted(m["chunks"])
-        m["runs_done"] = len(self.done_runs())
-        m["complete"] = m["runs_done"] == self.campaign.runs
+        m["runs_done"] = self.n_done
+        m["parts"] = len(self.ranges)
+        m["complete"] = self.complete
         atomic_write_text(self.manifest_path, json.dumps(to_jsonable(m), indent=1, sort_keys=False) + "\n")
+        self._dirty = False
+
+    def close(self) -> None:
+        """End of a session: the manifest's counts brought up to date (informative: a
+        killed session leaves them stale, the next one recounts the parts)."""
+        if self.manifest is not None and self._dirty:
+            self.save_manifest()
 
     def write_chunk(self, start: int, stop: int, df) -> None:
-        cid = f"{start:07d}-{stop:07d}"
-        name = f"part-{cid}.parquet"
-        write_parquet(df, self.parts / name)
-        self.manifest["chunks"][cid] = {"start": start, "stop": stop, "file": f"parts/{name}",
-                                        "rows": int(len(df)), "written": _now()}
-        self.save_manifest()
+        """Store a finished chunk: one atomic rename records it."""
+        write_parquet(df, self.parts / part_name(start, stop))
+        self.ranges.append((start, stop))  # kept sorted on demand: see stored_ranges
+        self.n_done += stop - start
+        self._dirty = True
+
+    def stored_ranges(self) -> list[tuple[int, int]]:
+        self.ranges.sort()
+        return list(self.ranges)
 
 
 def read_manifest(out: str | Path) -> dict:
@@ -123,10 +198,24 @@ def read_manifest(out: str | Path) -> dict:
         m = json.loads(path.read_text())
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise ConfigError(f"{path}: not valid JSON ({exc})") from None
-    if not isinstance(m, dict) or "config" not in m or "chunks" not in m:
+    if not isinstance(m, dict) or "config" not in m or not ("chunks" in m or m.get("format", 1) >= 2):
         raise ConfigError(f"{path}: not a hyperftc campaign manifest")
+    if m.get("format", 1) > FORMAT_VERSION:
+        raise ConfigError(f"{path}: storage format {m.get('format')} is newer than this "
+                          f"hyperftc reads ({FORMAT_VERSION})")
     return m
 
+
+def stored_parts(out: str | Path) -> list[Path]:
+    """The finished parts of the campaign in ``out``, in run order (format 1: those the
+    manifest lists)."""
+    out = Path(out)
+    m = read_manifest(out)
+    if "chunks" in m:
+        files = [out / v["file"] for v in sorted(m["chunks"].values(), key=lambda v: v["start"])]
+        return [f for f in files if f.exists()]
+    ranges, _ = _scan_parts(out / "parts")
+    return [out / "parts" / part_name(a, b) for a, b in ranges]
 
 
 def _metric_names() -> tuple[str, ...]:
@@ -159,19 +248,125 @@ def _frame(campaign: Campaign, rows: list[dict], draws: Mapping[int, RunDraw]):
 
 
 
-def load_results(out: str | Path):
-    """All stored runs of the campaign in ``out`` as one DataFrame (sorted by run, controller)."""
-    import pandas as pd
+def _controllers(out: Path) -> list[str]:
+    return list(read_manifest(out)["config"]["campaign"]["controllers"])
+
+
+def _run_order(table, controllers: Sequence[str]):
+    """``table``'s rows by run, then the campaign's controller order (stable)."""
+    import numpy as np
+    import pyarrow as pa
+    import pyarrow.compute as pc
+
+    if table.num_rows < 2:
+        return table
+    runs = table.column("run").to_numpy()
+    ctrl = pc.index_in(table.column("controller"), value_set=pa.array(list(controllers)))
+    ctrl = ctrl.fill_null(len(controllers)).to_numpy()
+    idx = np.lexsort((ctrl, runs))
+    if np.array_equal(idx, np.arange(len(idx))):
+        return table
+    return table.take(pa.array(idx))
+
+
+def iter_parts(out: str | Path, columns: Sequence[str] | None = None) -> Iterator:
+    """The stored parts of ``out`` one by one as ``pyarrow.Table`` (``columns`` only), in
+    run order, each sorted by run then controller: memory of one part at a time."""
+    import pyarrow.parquet as pq
 
     out = Path(out)
-    m = read_manifest(out)
-    parts = sorted(m["chunks"].values(), key=lambda v: v["start"])
-    frames = [pd.read_parquet(out / v["file"]) for v in parts if (out / v["file"]).exists()]
-    if not frames:
-        return pd.DataFrame(columns=["run", "controller", "key", "status"])
-    df = pd.concat(frames, ignore_index=True)
-    ctrls = m["config"]["campaign"]["controllers"]
-    order = {c: i for i, c in enumerate(ctrls)}
-    df = df.assign(_o=df["controller"].map(order)).sort_values(["run", "_o"], kind="stable")
-    return df.drop(columns="_o").reset_index(drop=True)
+    ctrls = _controllers(out)
+    for f in stored_parts(out):
+        cols = None if columns is None else list(dict.fromkeys(["run", "controller", *columns]))
+        t = _run_order(pq.read_table(f, columns=cols), ctrls)
+        yield t if columns is None else t.select(list(columns))
 
+
+def open_results(out: str | Path, columns: Sequence[str] | None = None):
+    """The stored runs of ``out`` as a lazy ``pyarrow.dataset.Dataset`` over the parts (in
+    run order), or with ``columns`` a DataFrame of those columns only (sorted by run, then
+    controller)."""
+    import pyarrow.dataset as pads
+
+    out = Path(out)
+    files = [str(f) for f in stored_parts(out)]
+    if columns is None:
+        return pads.dataset(files, format="parquet")
+    return read_columns(out, columns)
+
+
+def read_columns(out: str | Path, columns: Sequence[str], controller: str | None = None):
+    """The ``columns`` of the stored runs of ``out`` (of one ``controller`` if given) as a
+    DataFrame sorted by run, then controller; read through ``pyarrow.dataset``, so only
+    those columns are ever in memory."""
+    import pandas as pd
+    import pyarrow.compute as pc
+
+    out = Path(out)
+    columns = list(columns)
+    if not stored_parts(out):
+        return pd.DataFrame(columns=columns)
+    cols = list(dict.fromkeys(["run", "controller", *columns]))
+    filt = None if controller is None else pc.field("controller") == controller
+    t = _run_order(open_results(out).to_table(columns=cols, filter=filt), _controllers(out))
+    return t.select(columns).to_pandas()
+
+
+def part_schema(out: str | Path):
+    """The column names of the stored parts (from the first part's footer), or []."""
+    import pyarrow.parquet as pq
+
+    files = stored_parts(out)
+    return list(pq.read_schema(files[0]).names) if files else []
+
+
+def write_results(out: str | Path, path: Path | None = None) -> int:
+    """Merge the parts of ``out`` into ``path`` (default ``out/results.parquet``) by
+    streaming them, in run order, through a ``ParquetWriter`` (row groups of
+    :data:`ROW_GROUP_ROWS`), atomically; returns the rows written.  The same table as
+    ``load_results(out).to_parquet(path, index=False)``, one part in memory at a time."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    out = Path(out)
+    path = out / "results.parquet" if path is None else path
+    parts = iter_parts(out)
+    first = next(parts, None)
+    if first is None:
+        write_parquet(load_results(out), path)
+        return 0
+    schema, size = first.schema, ROW_GROUP_ROWS
+    rows, buf, n_buf = 0, [], 0
+    with atomic_write(path) as tmp:
+        with pq.ParquetWriter(tmp, schema) as w:
+            for t in _chain(first, parts):
+                if not t.schema.equals(schema):
+                    t = t.replace_schema_metadata(schema.metadata).cast(schema)
+                buf.append(t)
+                n_buf += t.num_rows
+                if n_buf >= size:  # whole row groups; the rest waits for the next parts
+                    t = pa.concat_tables(buf)
+                    full = n_buf // size * size
+                    w.write_table(t.slice(0, full), row_group_size=size)
+                    rows, buf, n_buf = rows + full, [t.slice(full)], n_buf - full
+            if n_buf:
+                w.write_table(pa.concat_tables(buf), row_group_size=size)
+                rows += n_buf
+    return rows
+
+
+def _chain(first, rest):
+    yield first
+    yield from rest
+
+
+def load_results(out: str | Path):
+    """All stored runs of the campaign in ``out`` as one DataFrame (sorted by run, then
+    controller).  Every column in memory: for large campaigns use :func:`open_results`."""
+    import pandas as pd
+    import pyarrow as pa
+
+    tables = list(iter_parts(out))
+    if not tables:
+        return pd.DataFrame(columns=["run", "controller", "key", "status"])
+    return pa.concat_tables(tables).to_pandas()
