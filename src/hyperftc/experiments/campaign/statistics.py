@@ -50,7 +50,7 @@ def classify(df, criteria: Criteria | None = None):
     h = df["max_abs_altitude_error"].astype(float)
     ok = (df["status"] == "ok") & (v <= criteria.max_velocity_error) & (h <= criteria.max_altitude_error)
     if "elevator_rate_limit_dps" in df.columns:
-        cols = ["elevator_rate_limit_dps", "elevator_cmd_rate_rms_dps", "elevator_rate_excess_fraction"]
+        cols = list(RATE_COLUMNS)
         rate_ok = [within_rate_limit(dict(zip(cols, r)), criteria.rate_rms_ratio,
                                      criteria.rate_excess_fraction)
                    for r in df[cols].itertuples(index=False, name=None)]
@@ -129,11 +129,52 @@ def sensitivity(df, success, columns: Sequence[str]) -> list[dict]:
 
 
 
+#: Columns of the rate rule in :func:`classify`.
+RATE_COLUMNS = ("elevator_rate_limit_dps", "elevator_cmd_rate_rms_dps", "elevator_rate_excess_fraction")
+
+
+def analysis_columns(columns: Sequence[str]) -> list[str]:
+    """The columns (of ``columns``, in their order) that :func:`analyse` reads."""
+    need = {"run", "controller", "status", "reason", "t_end", "faults", "max_abs_velocity_error",
+            "max_abs_altitude_error", "elevator_effort_rms_deg", *DISTRIBUTION_METRICS,
+            *RATE_COLUMNS}
+    drawn = set(_drawn_columns(_Columns(columns)))
+    return [c for c in columns if c in need or c in drawn]
+
+
+class _Columns:
+    """Just the ``columns`` attribute of a frame (for :func:`_drawn_columns`)."""
+
+    def __init__(self, columns):
+        self.columns = list(columns)
+
+
 def analyse(df, campaign: Campaign) -> dict:
     """The campaign summary (JSON-ready) from its results table."""
+    runs = df["run"].to_numpy() if len(df) else np.array([], dtype="int64")
+    return _summary(campaign, runs, lambda name: df[(df["controller"] == name).to_numpy()])
+
+
+def analyse_stored(out, campaign: Campaign) -> dict:
+    """:func:`analyse` of the runs stored in folder ``out``, read lazily: the run column,
+    then one controller at a time with only the columns the analysis uses."""
+    from hyperftc.experiments.campaign.storage import part_schema, read_columns
+
+    cols = analysis_columns(part_schema(out))
+    if not cols:
+        return _summary(campaign, np.array([], dtype="int64"), None)
+    runs = read_columns(out, ["run"])["run"].to_numpy()
+    return _summary(campaign, runs, lambda name: read_columns(out, cols, controller=name))
+
+
+def _summary(campaign: Campaign, runs: np.ndarray, group) -> dict:
+    """The summary from the run column of every row and ``group(controller)``, the rows
+    of one controller (sorted by run)."""
+    import pandas as pd
+
     crit = campaign.criteria
     out: dict = {"name": campaign.name, "scenario": campaign.scenario, "runs": campaign.runs,
-                 "runs_done": int(df["run"].nunique()) if len(df) else 0,
+                 "runs_done": int(np.unique(runs).size),
                  "controller_names": list(campaign.controllers), "seed": campaign.seed,
                  "duration": campaign.duration, "dt": campaign.dt,
                  "settling_time": campaign.settling_time,
@@ -143,14 +184,16 @@ def analyse(df, campaign: Campaign) -> dict:
     out["controllers"] = ctrl
     out["sensitivity"] = {}
     out["worst_runs"] = {}
-    if not len(df):
+    if not runs.size:
         return out
-    success = classify(df, crit)
-    drawn = _drawn_columns(df)
+    outcomes, errors = [], []
     for name in campaign.controllers:
-        sel = (df["controller"] == name).to_numpy()
-        g = df[sel]
-        s = success[sel].to_numpy()
+        g = group(name)
+        s = classify(g, crit).to_numpy()
+        drawn = _drawn_columns(g)
+        outcomes.append(pd.DataFrame({"run": g["run"].to_numpy(), "controller": name, "_s": s}))
+        e = g[(g["status"] == "error").to_numpy()]
+        errors.append(pd.DataFrame({"run": e["run"].to_numpy(), "reason": e["reason"].to_numpy()}))
         n, k = int(len(g)), int(s.sum())
         lo, hi = wilson_interval(k, n)
         statuses = g["status"].value_counts().to_dict()
@@ -188,8 +231,8 @@ def analyse(df, campaign: Campaign) -> dict:
         out["worst_runs"][name] = worst
     # paired comparison (same draws)
     paired = []
-    piv = df.assign(_s=success.to_numpy()).pivot_table(index="run", columns="controller", values="_s",
-                                                       aggfunc="first")
+    piv = pd.concat(outcomes, ignore_index=True).pivot_table(index="run", columns="controller",
+                                                             values="_s", aggfunc="first")
     names = [c for c in campaign.controllers if c in piv.columns]
     from scipy.stats import binomtest
 
@@ -205,7 +248,8 @@ def analyse(df, campaign: Campaign) -> dict:
                            "mcnemar_p": float(binomtest(min(only_a, only_b), disc, 0.5).pvalue)
                            if disc else 1.0})
     out["paired"] = paired
-    err = df[df["status"] == "error"].drop_duplicates("run")
+    # a run that cannot be flown: once, with the first controller's reason (table order)
+    err = pd.concat(errors, ignore_index=True).sort_values("run", kind="stable").drop_duplicates("run")
     out["errors"] = [{"run": int(r), "reason": str(m)} for r, m in zip(err["run"], err["reason"])][:50]
     out["error_runs_total"] = int(len(err))
     return out
