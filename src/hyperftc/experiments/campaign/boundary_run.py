@@ -110,8 +110,11 @@ def bisect_chunk(campaign: Campaign, start: int, stop: int, workers: int = 1,
 
 
 def _default_chunk(draws_left: int, slots: int) -> int:
-    """Draws per chunk: about four chunks a worker for resumption, at most 25 draws."""
-    return int(min(25, max(1, math.ceil(draws_left / 4))))
+    """Draws per chunk: about four chunks for resumption, at most 25 draws unless that
+    makes more than ``MAX_PARTS`` parts."""
+    from hyperftc.experiments.campaign.execution import MAX_PARTS
+
+    return int(max(min(25, max(1, math.ceil(draws_left / 4))), math.ceil(draws_left / MAX_PARTS)))
 
 
 def run_boundary_campaign(campaign: Campaign, out: str | Path, *, workers: int | None = None,
@@ -122,7 +125,7 @@ def run_boundary_campaign(campaign: Campaign, out: str | Path, *, workers: int |
     :func:`~hyperftc.experiments.campaign.execution.run_campaign`; local processes only)."""
     from hyperftc.experiments.campaign.boundary_stats import analyse_boundary, write_boundary_report
     from hyperftc.experiments.campaign.execution import CampaignResult, _chunks, _progress_bar
-    from hyperftc.experiments.campaign.storage import _Store, load_results, write_parquet
+    from hyperftc.experiments.campaign.storage import _Store, load_results, write_results
     from hyperftc.fileio import atomic_write_text, check_target, to_jsonable
     from hyperftc.simulation.batch import default_workers
     from hyperftc.simulation.executor import interrupt_on_sigterm, shared_workers, single_threaded_blas
@@ -144,8 +147,7 @@ def run_boundary_campaign(campaign: Campaign, out: str | Path, *, workers: int |
     try:
         store.lock()
         store.open()
-        done = store.done_runs()
-        remaining = [i for i in range(campaign.runs) if i not in done]
+        remaining = store.remaining()
         size = chunk_size or campaign.chunk_size or _default_chunk(len(remaining), slots)
         chunks = _chunks(remaining, size)
         if max_chunks is not None:
@@ -170,22 +172,27 @@ def run_boundary_campaign(campaign: Campaign, out: str | Path, *, workers: int |
                     stats["chunks"] += 1
                     if on_chunk is not None:
                         on_chunk({"start": ch[0], "stop": ch[1], "chunks_done": stats["chunks"],
-                                  "chunks_total": len(chunks), "runs_done": len(store.done_runs()),
+                                  "chunks_total": len(chunks), "runs_done": store.n_done,
                                   "runs": campaign.runs})
         finally:
             bar.close()
+        store.close()
         results = load_results(out)
-        complete = len(store.done_runs()) == campaign.runs
+        complete = store.complete
         summary = analyse_boundary(results, campaign, ceiling=complete)  # trims: once, at the end
         summary.update({"campaign_hash": campaign.hash(), "complete": complete, "out": str(out),
                         "session": {"chunks_run": stats["chunks"], "chunk_size": size,
                                     "runs_flown": stats["runs"], "max_runs": bound,
                                     "executor": "in-process" if slots == 1 else f"{slots} processes",
                                     "wall_s": round(time.perf_counter() - t0, 3)}})
-        write_parquet(results, out / "results.parquet")
+        write_results(out)
         if report and complete and len(results):
             summary["report"] = str(write_boundary_report(out, campaign, results, summary))
         atomic_write_text(out / "summary.json", json.dumps(to_jsonable(summary), indent=1) + "\n")
         return CampaignResult(out, summary, results, complete, stats["chunks"])
     finally:
+        try:
+            store.close()  # after an interruption; the parts are the record
+        except Exception:  # pragma: no cover
+            pass
         store.unlock()

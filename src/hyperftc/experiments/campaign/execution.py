@@ -8,7 +8,6 @@ A Dask cluster receives the same chunk function with ``retries=2``.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import time
@@ -22,8 +21,9 @@ from hyperftc.errors import ConfigError
 from hyperftc.experiments.campaign.report import write_report
 from hyperftc.experiments.campaign.sampling import RunDraw
 from hyperftc.experiments.campaign.spec import Campaign, CampaignError, load_campaign
-from hyperftc.experiments.campaign.statistics import analyse
-from hyperftc.experiments.campaign.storage import _frame, _Store, load_results, read_manifest, write_parquet
+from hyperftc.experiments.campaign.statistics import analyse_stored
+from hyperftc.experiments.campaign.storage import (_frame, _Store, load_results, read_manifest,
+                                                   write_results)
 from hyperftc.simulation.executor import (WorkerError, interrupt_on_sigterm, run_pool,
                                           single_threaded_blas)
 from hyperftc.fileio import atomic_write_text, check_target, to_jsonable
@@ -47,15 +47,34 @@ def _run_chunk(payload: list) -> list[dict]:
         rows.append({"run": int(run), "controller": ctrl, **r})
     return rows
 
-@dataclasses.dataclass
 class CampaignResult:
-    """What :func:`run_campaign` returns: the folder, the summary and the merged results."""
+    """What :func:`run_campaign` returns: the folder, the summary and the merged results.
 
-    out: Path
-    summary: dict
-    results: Any  # pandas.DataFrame
-    complete: bool
-    chunks_run: int
+    ``results`` (a DataFrame of every column) is read from ``out/results.parquet`` on
+    first access, so a large campaign's table is not held unless asked for.
+    """
+
+    def __init__(self, out: Path, summary: dict, results: Any = None, complete: bool = False,
+                 chunks_run: int = 0):
+        self.out = Path(out)
+        self.summary = summary
+        self._results = results
+        self.complete = complete
+        self.chunks_run = chunks_run
+
+    @property
+    def results(self):
+        """Every stored run (pandas DataFrame by run, then controller), loaded once."""
+        if self._results is None:
+            import pandas as pd
+
+            merged = self.out / "results.parquet"
+            self._results = pd.read_parquet(merged) if merged.exists() else load_results(self.out)
+        return self._results
+
+    def __repr__(self) -> str:
+        return (f"CampaignResult(out={str(self.out)!r}, complete={self.complete}, "
+                f"chunks_run={self.chunks_run})")
 
 
 def _chunks(remaining: list[int], size: int) -> list[tuple[int, int]]:
@@ -81,8 +100,15 @@ def _progress_bar(total: int, progress, desc: str):
                 mininterval=0.5)
 
 
+#: The default chunking aims at no more than this many parts.
+MAX_PARTS = 1000
+
+
 def _default_chunk(runs_left: int, slots: int) -> int:
-    return int(min(25, max(1, math.ceil(runs_left / (4 * max(1, slots))))))
+    """About four chunks a worker, at most 25 runs, unless that makes more than
+    :data:`MAX_PARTS` parts: then ``ceil(runs_left / MAX_PARTS)`` runs."""
+    small = min(25, max(1, math.ceil(runs_left / (4 * max(1, slots)))))
+    return int(max(small, math.ceil(runs_left / MAX_PARTS)))
 
 
 def run_campaign(campaign: "Campaign | str | Path | Mapping", out: str | Path, *,
@@ -129,8 +155,7 @@ def run_campaign(campaign: "Campaign | str | Path | Mapping", out: str | Path, *
     try:
         store.lock()
         store.open()
-        done = store.done_runs()
-        remaining = [i for i in range(campaign.runs) if i not in done]
+        remaining = store.remaining()
         if client is not None:
             slots = max(1, sum(client.nthreads().values())) if hasattr(client, "nthreads") else 1
         else:
@@ -165,7 +190,7 @@ def run_campaign(campaign: "Campaign | str | Path | Mapping", out: str | Path, *
             bar.update((ch[1] - ch[0]) * n_ctrl)
             if on_chunk is not None:
                 on_chunk({"start": ch[0], "stop": ch[1], "chunks_done": stats["chunks"],
-                          "chunks_total": len(chunks), "runs_done": len(store.done_runs()),
+                          "chunks_total": len(chunks), "runs_done": store.n_done,
                           "runs": campaign.runs})
 
         try:
@@ -182,27 +207,37 @@ def run_campaign(campaign: "Campaign | str | Path | Mapping", out: str | Path, *
                     _execute_pool(slots, chunks, payload, finished)
         finally:
             bar.close()
-        results = load_results(out)
-        complete = len(store.done_runs()) == campaign.runs
-        summary = analyse(results, campaign)
+        store.close()
+        complete = store.complete
+        write_results(out)  # streamed, part by part
+        summary = analyse_stored(out, campaign)  # the columns it needs, a controller at a time
         summary.update({"campaign_hash": campaign.hash(), "complete": complete,
                         "out": str(out),
                         "session": {"chunks_run": stats["chunks"], "chunk_size": size,
                                     "executor": "dask" if client is not None else
                                     ("in-process" if slots == 1 else f"{slots} processes"),
                                     "wall_s": round(time.perf_counter() - t0, 3)}})
-        write_parquet(results, out / "results.parquet")
-        if report and complete and len(results):
-            summary["report"] = str(write_report(out, campaign, results, summary))
+        if report and complete and store.n_done:
+            summary["report"] = str(write_report(out, campaign, None, summary))
         atomic_write_text(out / "summary.json", json.dumps(to_jsonable(summary), indent=1) + "\n")
-        return CampaignResult(out, summary, results, complete, stats["chunks"])
+        return CampaignResult(out, summary, None, complete, stats["chunks"])
     finally:
         if own_client:
             try:
                 client.close()
             except Exception:  # pragma: no cover
                 pass
+        _close(store)
         store.unlock()
+
+
+def _close(store: _Store) -> None:
+    """After an interruption: the manifest's counts brought up to date if possible (the
+    parts are the record; an error here never hides the one in flight)."""
+    try:
+        store.close()
+    except Exception:  # pragma: no cover
+        pass
 
 
 def resume_campaign(out: str | Path, **kwargs) -> CampaignResult:

@@ -9,10 +9,22 @@ from pathlib import Path
 from hyperftc.experiments.campaign.spec import Campaign
 
 
+#: The metrics drawn as histograms (the report reads only these and the controller).
+HISTOGRAM_METRICS = ("max_abs_velocity_error", "max_abs_altitude_error", "elevator_effort_rms_deg",
+                     "phi_effort_rms")
+
+
 def write_report(out: Path, campaign: Campaign, df, summary: dict) -> Path:
-    """Figures (``DIR/figures/*.png``) and ``DIR/report.html`` via :mod:`hyperftc.reports`."""
+    """Figures (``DIR/figures/*.png``) and ``DIR/report.html`` via :mod:`hyperftc.reports`;
+    ``df`` None: the histograms' columns are read from the stored parts."""
     from hyperftc.reports.figures import plot_histograms, plot_success
     from hyperftc.reports.html import build_report
+
+    out = Path(out)
+    if df is None:
+        from hyperftc.experiments.campaign.storage import read_columns
+
+        df = read_columns(out, ["controller", *HISTOGRAM_METRICS])
 
     fig_dir = out / "figures"
     fig_dir.mkdir(exist_ok=True)
@@ -20,8 +32,7 @@ def write_report(out: Path, campaign: Campaign, df, summary: dict) -> Path:
     figs["success"] = fig_dir / "success.png"
     plot_success({c: summary["controllers"][c] for c in campaign.controllers}, figs["success"],
                  title=f"{campaign.name}: success rate ({campaign.runs} runs, 95% Wilson CI)")
-    for m in ("max_abs_velocity_error", "max_abs_altitude_error", "elevator_effort_rms_deg",
-              "phi_effort_rms"):
+    for m in HISTOGRAM_METRICS:
         figs[m] = fig_dir / f"hist_{m}.png"
         plot_histograms(df, figs[m], m, by="controller")
     crit = campaign.criteria
@@ -55,8 +66,7 @@ def write_report(out: Path, campaign: Campaign, df, summary: dict) -> Path:
         "tables": [{"caption": "Quantiles", "columns": ["controller", "metric", "n", "median", "p95", "max"],
                     "rows": stat_rows}],
         "figures": [{"path": rel(figs[m]), "caption": f"Distribution of {m}"}
-                    for m in ("max_abs_velocity_error", "max_abs_altitude_error",
-                              "elevator_effort_rms_deg", "phi_effort_rms")],
+                    for m in HISTOGRAM_METRICS],
     })
     if summary.get("paired"):
         rows = [[p["a"], p["b"], p["runs"], p["both_succeed"], p[f"only_{p['a']}"], p[f"only_{p['b']}"],
