@@ -149,7 +149,10 @@ def test_interrupted_campaign_resumes_to_identical_results(campaign, baseline, t
     assert not part.complete and part.chunks_run == 1
     assert part.summary["runs_done"] == 2
     m = json.loads((out / "manifest.json").read_text())
-    assert m["completed_chunks"] == ["0000000-0000002"] and not m["complete"]
+    # format 2: the parts are the record; the manifest only counts them
+    assert m["format"] == 2 and "chunks" not in m
+    assert [p.name for p in (out / "parts").iterdir()] == ["part-0000000-0000002.parquet"]
+    assert m["runs_done"] == 2 and m["parts"] == 1 and not m["complete"]
 
     class Stop(Exception):
         pass
@@ -166,6 +169,7 @@ def test_interrupted_campaign_resumes_to_identical_results(campaign, baseline, t
     # resume with another chunk size from the manifest alone
     res = resume_campaign(out, workers=1, chunk_size=5, report=False)
     assert res.complete and res.chunks_run == 1
+    assert res._results is None  # loaded on first access only
     _check_keys(res.results, campaign)
     pd.testing.assert_frame_equal(res.results, baseline.results)
     pd.testing.assert_frame_equal(load_results(out), baseline.results)
