@@ -27,7 +27,7 @@ from hyperftc.fileio import atomic_write, atomic_write_text, to_jsonable
 FORMAT_VERSION = 2
 
 #: Rows per row group of the merged ``results.parquet``.
-ROW_GROUP_ROWS = 65536
+ROW_GROUP_ROWS = 16384
 
 _PART = re.compile(r"part-(\d{7,})-(\d{7,})\.parquet")
 
@@ -278,7 +278,7 @@ def iter_parts(out: str | Path, columns: Sequence[str] | None = None) -> Iterato
     ctrls = _controllers(out)
     for f in stored_parts(out):
         cols = None if columns is None else list(dict.fromkeys(["run", "controller", *columns]))
-        t = _run_order(pq.read_table(f, columns=cols), ctrls)
+        t = _run_order(pq.read_table(f, columns=cols, use_threads=False), ctrls)
         yield t if columns is None else t.select(list(columns))
 
 
@@ -308,7 +308,8 @@ def read_columns(out: str | Path, columns: Sequence[str], controller: str | None
         return pd.DataFrame(columns=columns)
     cols = list(dict.fromkeys(["run", "controller", *columns]))
     filt = None if controller is None else pc.field("controller") == controller
-    t = _run_order(open_results(out).to_table(columns=cols, filter=filt), _controllers(out))
+    t = _run_order(open_results(out).to_table(columns=cols, filter=filt, use_threads=False),
+                  _controllers(out))
     return t.select(columns).to_pandas()
 
 
