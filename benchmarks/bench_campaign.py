@@ -39,6 +39,11 @@ def _loop_seconds(cases: list[dict]) -> list[float]:
     from hyperftc.simulation.batch import Case, build
     from hyperftc.simulation.simulate import run_arrays
 
+    warm = set()
+    for d in cases:  # load each controller's compiled loop first: its first call is not timed
+        if str(d["controller"]) not in warm:
+            warm.add(str(d["controller"]))
+            run_arrays(**build(Case.from_dict({**d, "duration": d["dt"] * 10})), history=False)
     out = []
     for d in cases:
         c = Case.from_dict(d)

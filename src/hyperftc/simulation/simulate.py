@@ -205,7 +205,7 @@ def run_arrays(scenario, controller, faults=(), duration=None, dt=0.01, vehicle=
     ctrl = get_controller(controller, scen.name)
     faults = parse_faults(faults)
     fault_arr = pack_faults(faults, duration, vehicle.params)
-    t = np.arange(n + 1) * dt
+    t = np.arange(n + 1 if history else 0) * dt  # the loop needs no time grid
     refs = scen.table(n, dt)
     V0, h0, g0 = scen.initial()
     trim = vehicle.trim(V0, h0, g0)

@@ -274,16 +274,30 @@ def _execute_pool(workers: int, chunks, payload, finished) -> None:
 
 
 def _execute_dask(client, chunks, payload, finished, campaign: Campaign) -> None:
+    """Chunks on a Dask cluster, ``2 x`` its threads in flight at a time (payloads are made
+    as chunks finish, so the scheduler and this process never hold a whole campaign)."""
     from distributed import as_completed
 
     token = uuid.uuid4().hex[:8]
-    payloads = [payload(ch) for ch in chunks]
-    keys = [f"hyperftc-chunk-{campaign.hash()[:8]}-{ch[0]}-{ch[1]}-{token}" for ch in chunks]
-    futures = client.map(_run_chunk, payloads, key=keys, retries=2, pure=False)
-    index = {f.key: ch for f, ch in zip(futures, chunks)}
+    threads = sum(client.nthreads().values()) if hasattr(client, "nthreads") else 1
+    window = max(2, 2 * int(threads or 1))
+    todo = iter(chunks)
+    index: dict = {}
+
+    def submit():
+        ch = next(todo, None)
+        if ch is None:
+            return None
+        key = f"hyperftc-chunk-{campaign.hash()[:8]}-{ch[0]}-{ch[1]}-{token}"
+        fut = client.submit(_run_chunk, payload(ch), key=key, retries=2, pure=False)
+        index[fut.key] = (ch, fut)
+        return fut
+
+    first = [f for f in (submit() for _ in range(window)) if f is not None]
+    pending = as_completed(first)
     try:
-        for fut in as_completed(futures):
-            ch = index[fut.key]
+        for fut in pending:
+            ch, _ = index.pop(fut.key)
             try:
                 rows = fut.result()
             except Exception as exc:
@@ -294,10 +308,12 @@ def _execute_dask(client, chunks, payload, finished, campaign: Campaign) -> None
                                     f"{type(exc).__name__}: {msg}{hint}") from None
             finished(ch, rows)
             fut.release()
+            nxt = submit()
+            if nxt is not None:
+                pending.add(nxt)
     except BaseException:
         try:
-            client.cancel(futures)
+            client.cancel([f for _, f in index.values()])
         except Exception:  # pragma: no cover
             pass
         raise
-
