@@ -43,7 +43,8 @@ def _loop_seconds(cases: list[dict]) -> list[float]:
     for d in cases:  # load each controller's compiled loop first: its first call is not timed
         if str(d["controller"]) not in warm:
             warm.add(str(d["controller"]))
-            run_arrays(**build(Case.from_dict({**d, "duration": d["dt"] * 10})), history=False)
+            run_arrays(**build(Case.from_dict({**d, "duration": d["dt"] * 10, "faults": []})),
+                       history=False)
     out = []
     for d in cases:
         c = Case.from_dict(d)
