@@ -1,0 +1,43 @@
+"""A campaign's results against the previous release's, run by run.
+
+| check | what it verifies |
+|---|---|
+| same table | the packaged `quick` campaign (4 runs, ideal conditions) and its realistic-conditions variant (sensor noise, 30 s settling window) give, run by run and column by column, the table hyperftc 0.1.1 wrote before the metrics moved into the compiled loop and campaigns stopped keeping each run's history (`tests/data/campaign_reference_0.1.1.parquet`, made by `tests/data/make_campaign_reference.py` with that release): the same columns, statuses, reasons, keys and draws; every number within 1e-9 relative (the sums are now taken in sample order, so the RMS and high-frequency metrics move by round-off: at most 7e-12 relative when measured) |
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from hyperftc.experiments.campaign import Campaign, run_campaign
+from hyperftc.experiments.campaign.spec import read_document, resolve_campaign_path
+
+REFERENCE = Path(__file__).parent / "data" / "campaign_reference_0.1.1.parquet"
+
+
+def _campaigns():
+    """The two campaigns of the reference file (as ``make_campaign_reference.py`` builds them)."""
+    doc = read_document(resolve_campaign_path("quick"))
+    real = dict(doc, conditions={"preset": "realistic"}, noise={"Q": 0.001})
+    return {"ideal": Campaign.from_dict(doc, runs=4),
+            "realistic": Campaign.from_dict(real, runs=4, settling_time=30.0)}
+
+
+@pytest.mark.parametrize("label", ["ideal", "realistic"])
+def test_campaign_results_equal_the_previous_release(label, tmp_path):
+    ref = pd.read_parquet(REFERENCE)
+    ref = ref[ref["campaign"] == label].drop(columns="campaign").reset_index(drop=True)
+    got = run_campaign(_campaigns()[label], tmp_path / label, workers=1, report=False).results
+    assert list(got.columns) == list(ref.columns)
+    assert len(got) == len(ref) == 8
+    for col in ref.columns:
+        a, b = ref[col].to_numpy(), got[col].to_numpy()
+        if a.dtype.kind == "f":
+            np.testing.assert_allclose(b, a, rtol=1e-9, atol=0.0, equal_nan=True, err_msg=col)
+        else:
+            assert (a == b).all(), col
+    assert set(got["status"]) <= {"ok", "diverged", "error"}
