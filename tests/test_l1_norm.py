@@ -2,7 +2,7 @@
 
 What is verified:
 
-* the oracle of REFERENCE.md Sec. 3, G(s) = s/((s + K)(s + w)): 0.154853, 0.019091,
+* the published oracle (docs/l1_blocks.md), G(s) = s/((s + K)(s + w)): 0.154853, 0.019091,
   0.030971 to 1e-6, and the closed form 2(e^(-K t*) - e^(-w t*))/(w - K) for
   random K < w to 1e-9;
 * a lightly damped second-order system against its closed form

@@ -153,3 +153,26 @@ def test_named_configuration():
         from hyperftc.controllers import registry
 
         registry._CONFIGS.pop("test-pid-pitch", None)
+
+
+def test_made_controllers_are_reused_and_forgotten_on_registration():
+    """A campaign makes the same controller for every run: ``make_controller`` returns one
+    (frozen) instance per specification, equal to a fresh one, and a new registration or
+    configuration clears what was made."""
+    import dataclasses
+
+    from hyperftc.controllers import registry
+    from hyperftc.controllers.registry import make_controller, register_configuration
+
+    spec = {"name": "pid", "label": "x"}
+    a = make_controller(spec, "maneuver")
+    assert make_controller(dict(spec), "maneuver") is a
+    assert make_controller(spec, "cruise") is not a  # scenario-dependent defaults
+    assert a == registry._make(spec, "maneuver")
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        a.label = "y"  # what is shared cannot be changed
+    register_configuration("pid-cache-test", "pid", {})
+    try:
+        assert make_controller(spec, "maneuver") is not a
+    finally:
+        registry._CONFIGS.pop("pid-cache-test", None)

@@ -6,7 +6,7 @@ Case                     What it verifies
 equilibrium              the trim is a fixed point of ``derivatives``: V_dot, gamma_dot,
                          Q_dot, eta_ddot vanish to 1e-9 of their force scales, theta_dot,
                          eta_dot are zero, h_dot = V sin gamma; the force balance closes
-cruise properties        REFERENCE.md Sec. 2 at 8,000 ft/s, 80,000 ft: alpha well under
+cruise properties        docs/model.md §7 at 8,000 ft/s, 80,000 ft: alpha well under
                          1 deg, elevator near 10 deg, phi in [0.1, 0.2], eta_1 near 1, the
                          modes in their static deflection omega_i^2 eta_i = N_i
 manoeuvre end point      at 10,000 ft/s and 100,000 ft (lower qbar) the elevator is larger
@@ -76,7 +76,7 @@ def test_cruise_force_balance(vehicle, cruise_trim):
 
 
 def test_cruise_trim_properties(cruise_trim):
-    """REFERENCE.md Sec. 2: the paper's vehicle at 8,000 ft/s and 80,000 ft."""
+    """docs/model.md §7: the paper's vehicle at 8,000 ft/s and 80,000 ft."""
     assert 0.0 < math.degrees(cruise_trim.alpha) < 1.0
     assert 7.0 < math.degrees(cruise_trim.delta_e) < 13.0
     assert 0.1 <= cruise_trim.phi <= 0.2
@@ -212,3 +212,27 @@ def test_h0_is_a_parameter(vehicle):
     t_same = vehicle.with_overrides(h0=85000.0).trim(8000.0, 85000.0)
     np.testing.assert_allclose(t_same.control, t80.control, rtol=1e-8)
     assert t_same.alpha == pytest.approx(t80.alpha, rel=1e-8)
+
+
+def test_compiled_residual_is_the_plant_derivatives():
+    """The trim's compiled residual is (derivatives at the unknowns - targets) x scales, with
+    the state built from (alpha, delta_e, phi, eta_1..3): the plant's own equations."""
+    from hyperftc.vehicle.dynamics import derivatives
+    from hyperftc.vehicle.model import Vehicle
+    from hyperftc.vehicle.parameters import N_STATES, X
+    from hyperftc.vehicle.trim import _ROWS, _residual
+
+    p = Vehicle().packed
+    rng = np.random.default_rng(5)
+    for _ in range(50):
+        z = np.array([rng.uniform(-0.05, 0.1), rng.uniform(-0.3, 0.3), rng.uniform(0.05, 1.0),
+                      *rng.normal(0, 0.5, 3)])
+        V, h, g = rng.uniform(7000, 11000), rng.uniform(75000, 105000), rng.uniform(-0.05, 0.05)
+        target, scale = rng.normal(size=6), rng.uniform(0.1, 10, 6)
+        x = np.zeros(N_STATES)
+        x[X.V], x[X.h], x[X.gamma], x[X.theta] = V, h, g, z[0] + g
+        x[X.eta1], x[X.eta2], x[X.eta3] = z[3:]
+        want = (derivatives(x, np.array([z[2], z[1]]), p)[_ROWS] - target) * scale
+        got = np.empty(6)
+        _residual(z, V, h, g, p, target, scale, np.empty(N_STATES), np.empty(N_STATES), got)
+        np.testing.assert_array_equal(got, want)
