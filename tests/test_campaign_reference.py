@@ -2,7 +2,7 @@
 
 | check | what it verifies |
 |---|---|
-| same table | the packaged `quick` campaign (4 runs, ideal conditions) and its realistic-conditions variant (sensor noise, 30 s settling window) give, run by run and column by column, the table hyperftc 0.1.1 wrote before the metrics moved into the compiled loop and campaigns stopped keeping each run's history (`tests/data/campaign_reference_0.1.1.parquet`, made by `tests/data/make_campaign_reference.py` with that release): the same columns, statuses, reasons, keys and draws; every number within 1e-9 relative (the sums are now taken in sample order, so the RMS and high-frequency metrics move by round-off: at most 7e-12 relative when measured) |
+| same table | the packaged `quick` campaign (4 runs, ideal conditions) and its realistic-conditions variant (sensor noise, 30 s settling window) give, run by run and column by column, the table hyperftc 0.1.1 wrote before the metrics moved into the compiled loop and campaigns stopped keeping each run's history (`tests/data/campaign_reference_0.1.1.parquet`, made by `tests/data/make_campaign_reference.py` with that release): the same columns, statuses, reasons, draws and run keys (hashed under the old version string); every number within 1e-9 relative (the sums are now taken in sample order, so the RMS and high-frequency metrics move by round-off: at most 7e-12 relative when measured) |
 """
 
 from __future__ import annotations
@@ -28,7 +28,12 @@ def _campaigns():
 
 
 @pytest.mark.parametrize("label", ["ideal", "realistic"])
-def test_campaign_results_equal_the_previous_release(label, tmp_path):
+def test_campaign_results_equal_the_previous_release(label, tmp_path, monkeypatch):
+    import hyperftc._version
+
+    # a run's key hashes its case and the package version: under the old version string the
+    # keys must come out the same (the cases themselves are unchanged)
+    monkeypatch.setattr(hyperftc._version, "__version__", "0.1.1")
     ref = pd.read_parquet(REFERENCE)
     ref = ref[ref["campaign"] == label].drop(columns="campaign").reset_index(drop=True)
     got = run_campaign(_campaigns()[label], tmp_path / label, workers=1, report=False).results
