@@ -607,3 +607,17 @@ def test_metrics_window_and_nan_rows():
     assert m0["elevator_saturation_fraction"] == 0.0
     far = compute_metrics(t, xs, us, refs, "ok", lims, settling_time=1e6)  # window empty: all rows
     assert far["max_abs_altitude_error"] == 50.0
+
+
+def test_hf_content_of_a_held_signal_is_zero_not_a_fraction_of_round_off():
+    """An elevator held at trim (constant, or on a line, to round-off) has no high-frequency
+    content; a tiny but real oscillation on the same level still has its own."""
+    from hyperftc.simulation.metrics import hf_content
+
+    k = np.arange(50001)
+    held = np.full(k.size, 0.1684) + 1e-17 * np.sin(k * 1.3)  # trim value, round-off ripple
+    assert hf_content(held, 0.01, 15.0) == (0.0, 0.0)
+    assert hf_content(0.2 + 1e-6 * k, 0.01, 15.0) == (0.0, 0.0)  # a ramp is trend, not content
+    real = np.full(k.size, 0.1684) + 1e-9 * np.sin(k * 0.01 * 40.0)  # 40 rad/s, 1e-9 rad
+    frac, rms = hf_content(real, 0.01, 15.0)
+    assert frac == pytest.approx(1.0, abs=1e-3) and rms == pytest.approx(1e-9 / math.sqrt(2), rel=1e-2)

@@ -106,10 +106,16 @@ def _finite(a: np.ndarray) -> np.ndarray:
     return a if np.isfinite(a).all() else a[np.isfinite(a)]
 
 
+#: Below this RMS (relative to the signal's magnitude, at least 1) a detrended signal is
+#: round-off, and has no high-frequency content: (0, 0), not a fraction of round-off.
+ROUNDOFF_FLOOR = 1e-12
+
+
 def hf_content(signal: np.ndarray, dt: float, cutoff: float) -> tuple[float, float]:
     """(fraction of power, RMS) of the linearly detrended finite samples of ``signal`` above
     ``cutoff`` rad/s: one real FFT, zero-padded to a fast length, and one inverse FFT of its
-    part above the cut-off (the RMS is taken over the signal's own samples)."""
+    part above the cut-off (the RMS is taken over the signal's own samples).  (0, 0) when
+    the detrended signal is round-off (:data:`ROUNDOFF_FLOOR`): an elevator held at trim."""
     from scipy import fft
 
     s = np.ascontiguousarray(_finite(np.asarray(signal, float)))
@@ -118,6 +124,8 @@ def hf_content(signal: np.ndarray, dt: float, cutoff: float) -> tuple[float, flo
         return 0.0, 0.0
     d = np.empty(size)
     _detrend(s, d)
+    if np.dot(d, d) <= size * (ROUNDOFF_FLOOR * max(1.0, float(np.abs(s).max()))) ** 2:
+        return 0.0, 0.0  # a signal held constant or on a line: what is left is round-off
     n = fft.next_fast_len(size, real=True)
     spec = fft.rfft(d, n=n)
     w = 2 * np.pi * fft.rfftfreq(n, dt)
