@@ -1,7 +1,7 @@
 """A Monte Carlo campaign's throughput against the compiled loop's capacity on the same workers.
 
     python benchmarks/bench_campaign.py --runs 1000 [--campaign robustness] [--workers 2]
-                                        [--cold] [--executors] [--json]
+                                        [--no-hf] [--cold] [--executors] [--json]
 
 In one process and on one pool of worker processes (started once):
 
@@ -16,6 +16,7 @@ In one process and on one pool of worker processes (started once):
 3. the ratio campaign / capacity (the goal is >= 0.85), and the peak resident memory of this
    process and of its workers (``getrusage``; a worker's peak is the largest of any worker).
 
+``--no-hf`` runs the campaign with ``hf_metrics = false`` (no elevator FFT a run).
 ``--cold`` also times the campaign on freshly started workers (what a single command-line
 campaign pays: process start-up, imports and loading the compiled kernels from the cache).
 ``--executors`` also compares in-process, local-process and Dask ``LocalCluster`` execution on
@@ -94,6 +95,8 @@ def main(argv=None) -> int:
     ap.add_argument("--sample", type=int, default=100,
                     help="runs whose loops are timed for the capacity (default 100)")
     ap.add_argument("--chunk-size", type=int, default=None, help="runs per chunk (default: the campaign's)")
+    ap.add_argument("--no-hf", action="store_true",
+                    help="campaign with hf_metrics = false (no elevator FFT a run)")
     ap.add_argument("--cold", action="store_true", help="also time the campaign on fresh workers")
     ap.add_argument("--executors", action="store_true",
                     help="also compare in-process, local processes and Dask on the same runs")
@@ -110,6 +113,8 @@ def main(argv=None) -> int:
     kw = {"runs": args.runs}
     if args.chunk_size:
         kw["chunk_size"] = args.chunk_size
+    if args.no_hf:
+        kw["hf_metrics"] = False
     campaign = load_campaign(args.campaign, **kw)
     say = (lambda *a: None) if args.json else (lambda *a: print(*a, flush=True))
     say(f"campaign {campaign.name}: {campaign.runs} runs x {len(campaign.controllers)} controllers "
@@ -118,7 +123,7 @@ def main(argv=None) -> int:
     for ctrl in campaign.controllers:  # compile or load the kernels into the on-disk cache first
         run_case(campaign.case(0, ctrl))
 
-    report: dict = {"campaign": campaign.name, "runs": campaign.runs,
+    report: dict = {"campaign": campaign.name, "runs": campaign.runs, "hf_metrics": campaign.hf_metrics,
                     "controllers": list(campaign.controllers), "workers": args.workers}
     with tempfile.TemporaryDirectory(prefix="bench_campaign_") as tmp:
         tmp = Path(tmp)

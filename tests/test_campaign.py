@@ -393,3 +393,22 @@ def test_folder_in_use_is_refused(campaign, tmp_path):
         fcntl.flock(fh, fcntl.LOCK_EX)
         with pytest.raises(CampaignError, match="in use"):
             run_campaign(campaign, out, workers=1, report=False)
+
+
+def test_campaign_without_hf_metrics_differs_only_there(campaign, baseline, tmp_path):
+    """``hf_metrics = false`` skips each run's elevator FFT: its two metrics are NaN, every
+    other column is the same to the bit; it is another campaign (hash), while the default's
+    hash and run keys stay those of a campaign file without the key."""
+    fast = campaign.replace(hf_metrics=False)
+    assert fast.hash() != campaign.hash()
+    assert "hf_metrics" not in campaign.to_dict()["campaign"]
+    assert Campaign.from_dict(campaign.to_dict()).hash() == campaign.hash()
+    got = run_campaign(fast, tmp_path / "nohf", workers=1, report=False).results
+    ref = baseline.results
+    hf = ["elevator_hf_fraction", "elevator_hf_rms_deg"]
+    assert got[hf].isna().all().all() and ref[hf].notna().any().all()
+    others = [c for c in ref.columns if c not in hf + ["key"]]
+    pd.testing.assert_frame_equal(got[others], ref[others])
+    assert (got["key"] != ref["key"]).all()
+    with pytest.raises(ConfigError, match="hf_metrics must be true or false"):
+        campaign.replace(hf_metrics="no")

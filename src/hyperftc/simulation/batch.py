@@ -39,6 +39,7 @@ class Case:
     settling_time: float = 0.0
     # flight conditions: None (ideal), a preset name or a Conditions.as_dict() / preset dict
     conditions: Any = None
+    hf_metrics: bool = True  # False: no elevator FFT, its two metrics NaN (docs/campaigns.md)
     tag: Mapping[str, Any] = dataclasses.field(default_factory=dict)  # free labels, not hashed
 
     def as_dict(self) -> dict:
@@ -65,6 +66,8 @@ class Case:
         d.pop("tag")
         if d["conditions"] is None:
             d.pop("conditions")  # keys of runs made before conditions existed stay valid
+        if d["hf_metrics"] is True:
+            d.pop("hf_metrics")  # likewise for the default metrics
         d["version"] = __version__
         text = json.dumps(d, sort_keys=True, default=str)
         return hashlib.sha1(text.encode()).hexdigest()[:20]
@@ -136,7 +139,7 @@ def run_case(case: Case | Mapping) -> dict:
             out.update({"status": "error", "reason": str(exc), "t_end": 0.0, "completed": False})
             return out
         raise
-    out.update(raw.metrics())  # accumulated by the loop: no history is kept
+    out.update(raw.metrics(hf=case.hf_metrics is not False))  # accumulated by the loop
     out["reason"] = raw.reason
     return out
 

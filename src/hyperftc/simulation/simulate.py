@@ -151,13 +151,16 @@ class RawRun:
     history: bool = True  # False: t, xs, us, fs, logs and refs are empty
     loop_seconds: float = 0.0  # wall time of the compiled loop alone (benchmarks/bench_campaign.py)
 
-    def metrics(self, hf_cutoff: float = 15.0) -> dict:
+    def metrics(self, hf_cutoff: float = 15.0, hf: bool = True) -> dict:
         """The run's metrics as the loop accumulated them (judged from the ``settling_time``
         given to :func:`run_arrays`); equal to the bit to :func:`~hyperftc.simulation.metrics.
-        compute_metrics` on the history."""
+        compute_metrics` on the history.  ``hf=False`` skips the elevator's FFT (its two
+        high-frequency metrics are NaN)."""
         from hyperftc.simulation.metrics import elevator_hf
         from hyperftc.simulation.streaming import finalize
 
+        if not hf:
+            return finalize(self.acc, self.status, self.dt, (math.nan, math.nan))
         de = self.us[:, loop.C_DE_POS] if self.history else self.de_col
         return finalize(self.acc, self.status, self.dt, elevator_hf(de, self.dt, hf_cutoff))
 

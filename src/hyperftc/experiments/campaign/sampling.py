@@ -86,7 +86,7 @@ def run_case_of(campaign, run: int, controller: str, draw: RunDraw):
                 duration=campaign.duration, dt=campaign.dt, vehicle_scale=dict(draw.factors),
                 noise=dict(campaign.noise), options=dict(campaign.options), seed=draw.seed,
                 settling_time=campaign.settling_time, conditions=campaign.conditions,
-                tag={"campaign": campaign.name, "run": run})
+                hf_metrics=campaign.hf_metrics, tag={"campaign": campaign.name, "run": run})
 
 
 def _paper_values() -> dict[str, float]:

@@ -44,7 +44,7 @@ except (ImportError, AttributeError):  # pragma: no cover - the sweep module's d
 _SECTIONS = ("campaign", "uncertainty", "fault", "noise", "criteria", "options", "conditions",
              "boundary")
 _CAMPAIGN_KEYS = ("name", "scenario", "controllers", "runs", "seed", "duration", "dt",
-                  "chunk_size", "settling_time", "worst_runs", "kind")
+                  "chunk_size", "settling_time", "worst_runs", "kind", "hf_metrics")
 _CRITERIA_KEYS = ("max_velocity_error", "max_altitude_error", "rate_rms_ratio", "rate_excess_fraction")
 MAX_RUNS = 10_000_000
 
@@ -88,6 +88,7 @@ class Campaign:
     # flight conditions of every run, in Case form (None = ideal; docs/conditions.md)
     conditions: Mapping[str, Any] | None = None
     kind: str = "robustness"  # or "boundary" (docs/campaigns.md, "Boundary campaigns")
+    hf_metrics: bool = True  # the elevator's high-frequency content (one FFT a run)
     boundary: BoundarySpec | None = None
 
     # ---- construction -------------------------------------------------------------
@@ -159,6 +160,9 @@ class Campaign:
         if not 0.0 <= settling < duration:
             raise ConfigError(f"{where}: [campaign] settling_time must be in [0, duration), got {settling:g}")
 
+        hf_metrics = c.get("hf_metrics", True)
+        if not isinstance(hf_metrics, bool):
+            raise ConfigError(f"{where}: [campaign] hf_metrics must be true or false, got {hf_metrics!r}")
         kind = c.get("kind", "robustness")
         if kind not in KINDS:
             raise ConfigError(f"{where}: [campaign] kind must be one of {', '.join(KINDS)}, got {kind!r}")
@@ -212,7 +216,7 @@ class Campaign:
                    duration=duration, dt=dt, chunk_size=chunk_size, settling_time=settling,
                    worst_runs=worst, uncertainty=uncertainty, faults=faults, noise=noise,
                    criteria=Criteria(**cv), options=options, source=source, conditions=conditions, kind=kind,
-                   boundary=boundary)
+                   boundary=boundary, hf_metrics=hf_metrics)
 
     def replace(self, **changes) -> "Campaign":
         """A copy with some ``[campaign]`` keys changed (validated again)."""
@@ -227,6 +231,8 @@ class Campaign:
             c["chunk_size"] = self.chunk_size
         if self.kind != "robustness":  # robustness documents (and hashes) as before
             c["kind"] = self.kind
+        if not self.hf_metrics:  # absent by default: the hashes of earlier campaigns stay
+            c["hf_metrics"] = False
         doc: dict = {"campaign": c, "uncertainty": {u.label: u.to_dict() for u in self.uncertainty}}
         if self.faults:
             doc["fault"] = [f.to_dict() for f in self.faults]
