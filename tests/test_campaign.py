@@ -1,5 +1,5 @@
 """Monte Carlo campaigns: reproducibility across executors and chunkings, durability
-(interrupt + resume), Dask, validation with one-line errors, statistics, recorded draws."""
+(interrupt + resume), Dask (same table; chunks in a bounded window), validation with one-line errors, statistics, recorded draws."""
 
 from __future__ import annotations
 
@@ -226,8 +226,33 @@ def test_dask_local_cluster_gives_the_same_results(campaign, baseline, tmp_path,
             summary = json.loads(capsys.readouterr().out)
             assert summary["runs"] == campaign.runs
             pd.testing.assert_frame_equal(load_results(tmp_path / "cli"), baseline.results)
+            # chunks go out in a window of 2 x the cluster's threads, not all at once
+            counting = _CountingClient(client)
+            res = run_campaign(campaign, tmp_path / "window", client=counting, chunk_size=1,
+                               report=False, on_chunk=lambda info: counting.done())
+            pd.testing.assert_frame_equal(res.results, baseline.results)
+            assert counting.submitted == campaign.runs and counting.peak == 2 * 2
     finally:
         cluster.close()
+
+
+class _CountingClient:
+    """A Dask client that counts the chunks in flight (submitted, not yet stored)."""
+
+    def __init__(self, client):
+        self._client, self.submitted, self.live, self.peak = client, 0, 0, 0
+
+    def submit(self, *args, **kwargs):
+        self.submitted += 1
+        self.live += 1
+        self.peak = max(self.peak, self.live)
+        return self._client.submit(*args, **kwargs)
+
+    def done(self):
+        self.live -= 1
+
+    def __getattr__(self, name):
+        return getattr(self._client, name)
 
 
 # ----------------------------------------------------------------- validation
