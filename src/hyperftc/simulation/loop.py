@@ -169,26 +169,23 @@ def _run_samples(x, p, pn, cp, cs, refs, faults, act, noise, dt, n_sub, bounds,
         for i in range(N_STATES):
             row[O_X + i] = x[i]
         status = check_state(x, ref, p, bounds)
+        if status == 0:
+            sense(k, t, x, noise, sens, sstate, faults, fstate, draws, xm, smode)
+            log = row[O_LOG:N_OUT]
+            for j in range(N_LOG):
+                log[j] = 0.0  # columns a controller does not use stay 0
+            controller_step(cp, cs, pn, t, xm, ref, u_meas, u_cmd, log)  # noqa: F821 - bound per controller
+            if not (math.isfinite(u_cmd[0]) and math.isfinite(u_cmd[1])):
+                status = 7
         if status != 0:
-            # no controller sample at the failing state: flag the rest of its row as NaN
-            for j in range(O_U, N_OUT):
+            # no controls at this row: NaN from the controls on (and the log too when the
+            # state itself failed: the controller was not sampled); one accumulate for both
+            for j in range(O_U, O_LOG if status == 7 else N_OUT):
                 row[j] = np.nan
             accumulate(acc, t, x, ref, np.nan, np.nan, np.nan)
             if keep_de:
                 de_col[k] = np.nan
             return status, k + 1
-        sense(k, t, x, noise, sens, sstate, faults, fstate, draws, xm, smode)
-        log = row[O_LOG:N_OUT]
-        for j in range(N_LOG):
-            log[j] = 0.0  # columns a controller does not use stay 0
-        controller_step(cp, cs, pn, t, xm, ref, u_meas, u_cmd, log)  # noqa: F821 - bound per controller
-        if not (math.isfinite(u_cmd[0]) and math.isfinite(u_cmd[1])):
-            for j in range(O_U, O_LOG):
-                row[j] = np.nan
-            accumulate(acc, t, x, ref, np.nan, np.nan, np.nan)
-            if keep_de:
-                de_col[k] = np.nan
-            return 7, k + 1
         for s in range(n_sub):
             u_in = u_cmd
             if has_delay:
