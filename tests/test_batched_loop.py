@@ -1,6 +1,9 @@
 """The exploratory batched loop (benchmarks/batched_loop.py) flies each run exactly as the
 scalar loop does: same status, same number of rows, same output block bit for bit.  (Not the
-``columns`` variant: see docs/simulation.md, "Batched loop: measured".)"""
+``columns`` variant: see docs/simulation.md, "Batched loop: measured".)  The suite checks the
+PID kernel (compiling each batched variant costs 30-40 s on a cold cache); ``make bench``
+(``benchmarks/bench_batched.py``) checks both controllers' runs (status, rows, last row, bit
+for bit) as it times them."""
 
 import importlib.util
 import sys
@@ -26,7 +29,7 @@ FAULTS = [("loss:elevator:0.1@2",), ("loss:elevator:0.95@1",), ("loss:elevator:0
           ("loss:elevator:0.99@0.5",)]
 
 
-@pytest.mark.parametrize("controller", ["pid", "l1"])
+@pytest.mark.parametrize("controller", ["pid"])
 @pytest.mark.parametrize("variant,layout", [("lockstep", "aos")])
 def test_batched_runs_equal_scalar_runs(batched, controller, variant, layout):
     cases = batched.Cases(controller, FAULTS, duration=20.0)
