@@ -4,6 +4,7 @@
 |---|---|
 | executors agree to the bit | runs of more than 10,000 samples (a threaded BLAS would sum their detrend in another order): a campaign with 1 and 2 workers, and run_cases serial and parallel, give exactly equal tables |
 | streaming | run_pool delivers every chunk once, never has more than max_pending in flight, and consumes its items lazily |
+| streams left alone | the parent's stdout/stderr point to /dev/null only while a submit may start a worker (at most once per worker plus the resource tracker), not for every chunk: another thread's output is not lost and the parent's fds stay its pipes |
 | failure | an exception in a chunk or in the callback stops the pool and propagates; the workers are gone |
 | SIGTERM | inside interrupt_on_sigterm it raises Terminated (a KeyboardInterrupt, signum 15); the previous handler is restored |
 """
@@ -70,6 +71,28 @@ def test_run_pool_streams_lazily_and_delivers_every_chunk_once():
     run_pool(_square, items(), 2, on_done, max_pending=3)
     assert done == {i: i * i for i in range(12)}
     assert max(in_flight) <= 3
+
+
+def test_run_pool_redirects_its_streams_only_while_workers_start(monkeypatch):
+    import contextlib
+
+    from hyperftc.simulation import executor
+
+    entered = []
+    real = executor._children_without_our_pipes
+
+    @contextlib.contextmanager
+    def counting():
+        entered.append(1)
+        with real():
+            yield
+
+    monkeypatch.setattr(executor, "_children_without_our_pipes", counting)
+    done = {}
+    run_pool(_square, ((i, i) for i in range(30)), 2, done.__setitem__)
+    assert done == {i: i * i for i in range(30)}
+    assert 1 <= len(entered) <= 3  # the resource tracker and the two workers' starts
+    assert os.readlink("/proc/self/fd/1") != os.devnull
 
 
 @pytest.mark.parametrize("where", ["chunk", "callback"])

@@ -223,6 +223,14 @@ def _end(ex) -> None:
                 _cf_process._threads_wakeups.pop(thread, None)
 
 
+def _may_start_workers(ex) -> bool:
+    """Whether a submit to ``ex`` may start a worker process (fewer are up than it may
+    have; true when the executor does not say)."""
+    procs = getattr(ex, "_processes", None)
+    most = getattr(ex, "_max_workers", None)
+    return procs is None or most is None or len(procs) < most
+
+
 _SHARED: list = []  # [(executor, workers)] while a shared_workers block is open
 
 
@@ -280,8 +288,13 @@ def run_pool(fn: Callable[[Any], Any], items: Iterable[tuple[Any, Any]], workers
                 key, payload = next(it)
             except StopIteration:
                 return False
-            # the workers are started by the submits: with our environment and without our pipes
-            with SingleThreadedChildren(), _children_without_our_pipes():
+            if _may_start_workers(ex):
+                # the workers are started by the submits: with our environment and without
+                # our pipes (once all are up, the streams are left alone: a redirect in
+                # every submit would send other threads' output to /dev/null meanwhile)
+                with SingleThreadedChildren(), _children_without_our_pipes():
+                    pending[ex.submit(fn, payload)] = key
+            else:
                 pending[ex.submit(fn, payload)] = key
             return True
 
