@@ -2,7 +2,7 @@
 
 The parts are the record (format 2), format-1 folders are read and upgraded, the merged
 ``results.parquet`` is streamed (the same table as the in-memory merge), the lazy analysis
-equals the in-memory one, and the default chunking bounds the number of parts.
+equals the in-memory one (read from the parts or from the merged table), and the default chunking bounds the number of parts.
 """
 
 from __future__ import annotations
@@ -157,7 +157,7 @@ def test_streamed_results_are_the_in_memory_merge(campaign, tmp_path, monkeypatc
                                   .reset_index(drop=True))
 
 
-def test_lazy_analysis_equals_in_memory_analysis(campaign, tmp_path):
+def test_lazy_analysis_equals_in_memory_analysis(campaign, tmp_path, monkeypatch):
     out = tmp_path / "c"
     out.mkdir()
     _fill(campaign, out, CHUNKS)
@@ -165,6 +165,14 @@ def test_lazy_analysis_equals_in_memory_analysis(campaign, tmp_path):
     mem = analyse(df, campaign)
     lazy = analyse_stored(out, campaign)
     assert json.dumps(to_jsonable(lazy)) == json.dumps(to_jsonable(mem))
+    # from the merged table, a row group at a time (several: groups cut across controllers)
+    import pyarrow.parquet as pq
+
+    monkeypatch.setattr(storage, "ROW_GROUP_ROWS", 25)
+    write_results(out)
+    assert pq.ParquetFile(out / "results.parquet").num_row_groups == 5
+    merged = analyse_stored(out, campaign, merged=out / "results.parquet")
+    assert json.dumps(to_jsonable(merged)) == json.dumps(to_jsonable(mem))
     # the data exercise every part of the summary
     assert 0 < mem["controllers"]["pid"]["successes"] < mem["controllers"]["pid"]["n"] == 60
     assert mem["sensitivity"]["pid"] and mem["paired"][0]["runs"] == 60

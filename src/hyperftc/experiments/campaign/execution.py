@@ -47,6 +47,29 @@ def _run_chunk(payload: list) -> list[dict]:
         rows.append({"run": int(run), "controller": ctrl, **r})
     return rows
 
+def _preload(report: bool):
+    """Import the libraries of the analysis (and of the report) in a background thread,
+    while the runs are flown: not after the last run, with the workers idle.  Returns the
+    thread to join before analysing (an import error shows where the module is used)."""
+    import importlib
+    import threading
+
+    names = ["scipy.stats", "scipy.optimize", "scipy.special"]
+    if report:
+        names += ["hyperftc.reports.figures", "hyperftc.reports.html"]
+
+    def load():
+        for name in names:
+            try:
+                importlib.import_module(name)
+            except Exception:  # pragma: no cover - raised again where it is used
+                pass
+
+    th = threading.Thread(target=load, name="hyperftc-preload", daemon=True)
+    th.start()
+    return th
+
+
 class CampaignResult:
     """What :func:`run_campaign` returns: the folder, the summary and the merged results.
 
@@ -193,6 +216,7 @@ def run_campaign(campaign: "Campaign | str | Path | Mapping", out: str | Path, *
                           "chunks_total": len(chunks), "runs_done": store.n_done,
                           "runs": campaign.runs})
 
+        preload = _preload(report)
         try:
             with interrupt_on_sigterm():  # SIGTERM stops the campaign as Ctrl-C does
                 if not chunks:
@@ -208,9 +232,12 @@ def run_campaign(campaign: "Campaign | str | Path | Mapping", out: str | Path, *
         finally:
             bar.close()
         store.close()
+        preload.join()
         complete = store.complete
-        write_results(out)  # streamed, part by part
-        summary = analyse_stored(out, campaign)  # the columns it needs, a controller at a time
+        merged = out / "results.parquet"
+        write_results(out, merged)  # streamed, part by part
+        # the columns it needs, a controller at a time, from the table just merged
+        summary = analyse_stored(out, campaign, merged=merged)
         summary.update({"campaign_hash": campaign.hash(), "complete": complete,
                         "out": str(out),
                         "session": {"chunks_run": stats["chunks"], "chunk_size": size,
@@ -218,7 +245,7 @@ def run_campaign(campaign: "Campaign | str | Path | Mapping", out: str | Path, *
                                     ("in-process" if slots == 1 else f"{slots} processes"),
                                     "wall_s": round(time.perf_counter() - t0, 3)}})
         if report and complete and store.n_done:
-            summary["report"] = str(write_report(out, campaign, None, summary))
+            summary["report"] = str(write_report(out, campaign, None, summary, merged=merged))
         atomic_write_text(out / "summary.json", json.dumps(to_jsonable(summary), indent=1) + "\n")
         return CampaignResult(out, summary, None, complete, stats["chunks"])
     finally:

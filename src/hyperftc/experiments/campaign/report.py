@@ -14,9 +14,10 @@ HISTOGRAM_METRICS = ("max_abs_velocity_error", "max_abs_altitude_error", "elevat
                      "phi_effort_rms")
 
 
-def write_report(out: Path, campaign: Campaign, df, summary: dict) -> Path:
+def write_report(out: Path, campaign: Campaign, df, summary: dict, merged=None) -> Path:
     """Figures (``DIR/figures/*.png``) and ``DIR/report.html`` via :mod:`hyperftc.reports`;
-    ``df`` None: the histograms' columns are read from the stored parts."""
+    ``df`` None: the histograms' columns are read from the stored parts (or the merged
+    table ``merged`` just written from them)."""
     from hyperftc.reports.figures import plot_histograms, plot_success
     from hyperftc.reports.html import build_report
 
@@ -24,7 +25,7 @@ def write_report(out: Path, campaign: Campaign, df, summary: dict) -> Path:
     if df is None:
         from hyperftc.experiments.campaign.storage import read_columns
 
-        df = read_columns(out, ["controller", *HISTOGRAM_METRICS])
+        df = read_columns(out, ["controller", *HISTOGRAM_METRICS], merged=merged)
 
     fig_dir = out / "figures"
     fig_dir.mkdir(exist_ok=True)

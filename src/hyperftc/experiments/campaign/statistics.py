@@ -155,16 +155,19 @@ def analyse(df, campaign: Campaign) -> dict:
     return _summary(campaign, runs, lambda name: df[(df["controller"] == name).to_numpy()])
 
 
-def analyse_stored(out, campaign: Campaign) -> dict:
+def analyse_stored(out, campaign: Campaign, merged=None) -> dict:
     """:func:`analyse` of the runs stored in folder ``out``, read lazily: the run column,
-    then one controller at a time with only the columns the analysis uses."""
+    then one controller at a time with only the columns the analysis uses (from the merged
+    table ``merged`` when :func:`~hyperftc.experiments.campaign.storage.write_results` has
+    just written it, else from the parts)."""
     from hyperftc.experiments.campaign.storage import part_schema, read_columns
 
     cols = analysis_columns(part_schema(out))
     if not cols:
         return _summary(campaign, np.array([], dtype="int64"), None)
-    runs = read_columns(out, ["run"])["run"].to_numpy()
-    return _summary(campaign, runs, lambda name: read_columns(out, cols, controller=name))
+    runs = read_columns(out, ["run"], merged=merged)["run"].to_numpy()
+    return _summary(campaign, runs,
+                    lambda name: read_columns(out, cols, controller=name, merged=merged))
 
 
 def _summary(campaign: Campaign, runs: np.ndarray, group) -> dict:

@@ -296,12 +296,16 @@ def open_results(out: str | Path, columns: Sequence[str] | None = None):
     return read_columns(out, columns)
 
 
-def read_columns(out: str | Path, columns: Sequence[str], controller: str | None = None):
+def read_columns(out: str | Path, columns: Sequence[str], controller: str | None = None,
+                 merged: str | Path | None = None):
     """The ``columns`` of the stored runs of ``out`` (of one ``controller`` if given) as a
     DataFrame sorted by run, then controller.  The parts are read one at a time, those
     columns only, so memory holds just the selected data and the parts' footers (a
     ``pyarrow.dataset`` scan of 1,600 parts grew the process by 340 MB for a 13 MB table of
-    40,000 runs' 33 columns; reading part by part without pre-buffering, by 80 MB)."""
+    40,000 runs' 33 columns; reading part by part without pre-buffering, by 80 MB).
+
+    ``merged``: read instead the merged table :func:`write_results` has just written from
+    these parts (one file, a row group at a time: no per-part footer to parse)."""
     import pandas as pd
     import pyarrow as pa
     import pyarrow.compute as pc
@@ -312,11 +316,20 @@ def read_columns(out: str | Path, columns: Sequence[str], controller: str | None
         return pd.DataFrame(columns=columns)
     cols = list(dict.fromkeys(["run", "controller", *columns]))
     tables = []
-    for t in iter_parts(out, cols):
+    for t in (iter_parts(out, cols) if merged is None else _row_groups(Path(merged), cols)):
         if controller is not None:
             t = t.filter(pc.equal(t.column("controller"), controller))
         tables.append(t.select(columns))
     return pa.concat_tables(tables).to_pandas()
+
+
+def _row_groups(path: Path, columns: Sequence[str]) -> Iterator:
+    """The row groups of the merged table at ``path``, ``columns`` only, one at a time."""
+    import pyarrow.parquet as pq
+
+    with pq.ParquetFile(path, pre_buffer=False) as pf:
+        for i in range(pf.num_row_groups):
+            yield pf.read_row_group(i, columns=list(columns), use_threads=False)
 
 
 def part_schema(out: str | Path):
