@@ -84,6 +84,31 @@ def _old_merge(out, campaign):
 CHUNKS = [(20, 27), (0, 3), (3, 20), (40, 60), (27, 40)]  # the order a pool finishes them
 
 
+def test_parts_built_without_pandas_are_the_pandas_parts_byte_for_byte(campaign, tmp_path):
+    import pyarrow as pa
+
+    a, b = tmp_path / "a", tmp_path / "b"
+    a.mkdir()
+    b.mkdir()
+    _fill(campaign, a, CHUNKS)  # every part through pandas
+    store = _Store(b, campaign)
+    store.open()
+    for s, e in CHUNKS:  # the first through pandas, the rest under its schema
+        store.write_rows(s, e, *_rows(campaign, s, e))
+    store.close()
+    assert store._schema is not None
+    parts = sorted((a / "parts").glob("part-*.parquet"))
+    assert len(parts) == len(CHUNKS)
+    for p in parts:
+        assert (b / "parts" / p.name).read_bytes() == p.read_bytes(), p.name
+    # rows that do not fit the schema given go through pandas
+    other = pa.schema([("run", pa.int64())])
+    rows, draws = _rows(campaign, 0, 3)
+    table, schema = storage._table(campaign, rows, draws, other)
+    assert schema == table.schema != other
+    assert table.equals(pa.Table.from_pandas(_frame(campaign, rows, draws), preserve_index=False))
+
+
 def test_parts_are_the_record_and_resume_skips_them(campaign, tmp_path):
     out = tmp_path / "c"
     out.mkdir()

@@ -141,15 +141,13 @@ class VehicleParameters:
         if self.thrust_model not in THRUST_MODELS:
             raise ParameterError(f"thrust_model must be one of {', '.join(THRUST_MODELS)}, "
                                  f"got {self.thrust_model!r}")
-        for f in dataclasses.fields(self):
-            if f.name in ("thrust_model", "guidance"):
-                continue
-            value = getattr(self, f.name)
+        for name in _number_fields(type(self)):
+            value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ParameterError(f"parameter {f.name} must be a number, got {value!r}")
+                raise ParameterError(f"parameter {name} must be a number, got {value!r}")
             if not math.isfinite(value):
-                raise ParameterError(f"parameter {f.name} must be finite, got {value!r}")
-            object.__setattr__(self, f.name, float(value))
+                raise ParameterError(f"parameter {name} must be finite, got {value!r}")
+            object.__setattr__(self, name, float(value))
         for name in ("m", "Iyy", "g", "c_bar", "S", "rho0", "hs",
                      "omega1", "omega2", "omega3", "cruise_velocity"):
             if getattr(self, name) <= 0.0:
@@ -168,7 +166,7 @@ class VehicleParameters:
     @classmethod
     def names(cls) -> tuple[str, ...]:
         """The numeric parameters (packed in this order); the model options are apart."""
-        return tuple(f.name for f in dataclasses.fields(cls) if f.name not in OPTIONS)
+        return _names(cls)
 
     @property
     def options(self) -> dict[str, Any]:
@@ -279,6 +277,17 @@ OPTIONS = {"thrust_model": ("model", "thrust_model"),
 #: Thrust forms -> the packed pair (thrust_qS, thrust_1): T = (thrust_qS qbar S + thrust_1)
 #: (C_T(alpha) + C_T^phi(alpha) phi + C_T^eta . eta), so one formula serves both.
 THRUST_MODELS = {"dynamic_pressure": (1.0, 0.0), "parker": (0.0, 1.0)}
+
+
+@functools.cache
+def _names(cls) -> tuple[str, ...]:
+    return tuple(f.name for f in dataclasses.fields(cls) if f.name not in OPTIONS)
+
+
+@functools.cache
+def _number_fields(cls) -> tuple[str, ...]:
+    """Every field that holds a number (the parameters and the numeric options)."""
+    return tuple(f.name for f in dataclasses.fields(cls) if f.name not in ("thrust_model", "guidance"))
 
 
 @functools.lru_cache(maxsize=None)

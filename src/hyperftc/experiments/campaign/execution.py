@@ -22,7 +22,7 @@ from hyperftc.experiments.campaign.report import write_report
 from hyperftc.experiments.campaign.sampling import RunDraw
 from hyperftc.experiments.campaign.spec import Campaign, CampaignError, load_campaign
 from hyperftc.experiments.campaign.statistics import analyse_stored
-from hyperftc.experiments.campaign.storage import (_frame, _Store, load_results, read_manifest,
+from hyperftc.experiments.campaign.storage import (_Store, load_results, read_manifest,
                                                    write_results)
 from hyperftc.simulation.executor import (WorkerError, interrupt_on_sigterm, run_pool,
                                           single_threaded_blas)
@@ -206,7 +206,7 @@ def run_campaign(campaign: "Campaign | str | Path | Mapping", out: str | Path, *
             expect = sorted((r, c) for r in range(*ch) for c in campaign.controllers)
             if keys != expect:  # pragma: no cover - defensive
                 raise CampaignError(f"chunk {ch[0]}-{ch[1]} came back with the wrong runs")
-            store.write_chunk(ch[0], ch[1], _frame(campaign, rows, draws))
+            store.write_rows(ch[0], ch[1], rows, draws)
             for r in range(*ch):
                 draws.pop(r, None)
             stats["chunks"] += 1

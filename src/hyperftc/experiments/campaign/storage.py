@@ -37,9 +37,15 @@ def _now() -> str:
 
 
 def write_parquet(df, path: Path) -> None:
-    """``df`` to ``path`` (Parquet, no index), atomically."""
+    """``df`` (a DataFrame, no index, or a ``pyarrow.Table`` made from one) to ``path``
+    (Parquet), atomically."""
     with atomic_write(path) as tmp:
-        df.to_parquet(tmp, index=False)
+        if hasattr(df, "to_parquet"):
+            df.to_parquet(tmp, index=False)
+        else:
+            import pyarrow.parquet as pq
+
+            pq.write_table(df, tmp)
 
 
 def part_name(start: int, stop: int) -> str:
@@ -78,6 +84,7 @@ class _Store:
         self.parts = out / "parts"
         self.manifest_path = out / "manifest.json"
         self.campaign = campaign
+        self._schema = None  # of the session's first chunk (_table)
         self._lock_fh = None
         self.ranges: list[tuple[int, int]] = []
         self.n_done = 0
@@ -178,8 +185,14 @@ class _Store:
         if self.manifest is not None and self._dirty:
             self.save_manifest()
 
+    def write_rows(self, start: int, stop: int, rows: list[dict], draws: Mapping[int, RunDraw]) -> None:
+        """Store the rows of a finished chunk (:func:`_table`: the part :func:`_frame` would
+        make, without pandas after the session's first chunk)."""
+        table, self._schema = _table(self.campaign, rows, draws, self._schema)
+        self.write_chunk(start, stop, table)
+
     def write_chunk(self, start: int, stop: int, df) -> None:
-        """Store a finished chunk: one atomic rename records it."""
+        """Store a finished chunk (a DataFrame or Arrow table): one atomic rename records it."""
         write_parquet(df, self.parts / part_name(start, stop))
         self.ranges.append((start, stop))  # kept sorted on demand: see stored_ranges
         self.n_done += stop - start
@@ -226,8 +239,41 @@ def _metric_names() -> tuple[str, ...]:
 
 def _frame(campaign: Campaign, rows: list[dict], draws: Mapping[int, RunDraw]):
     """Rows of one chunk as a DataFrame with a fixed column layout."""
+    return _records_frame(_records(campaign, rows, draws))
+
+
+def _records_frame(recs: list[dict]):
     import pandas as pd
 
+    df = pd.DataFrame.from_records(recs)
+    df["run"] = df["run"].astype("int64")
+    df["noise_seed"] = df["noise_seed"].astype("int64")
+    return df
+
+
+def _table(campaign: Campaign, rows: list[dict], draws: Mapping[int, RunDraw], schema=None):
+    """``(table, schema)``: the rows of one chunk as the ``pyarrow.Table`` of
+    :func:`_frame`'s DataFrame, columns, types and pandas metadata alike.  Given the
+    ``schema`` of an earlier chunk of the campaign, the table is built column by column
+    under it (a fifth of the time through pandas); else, or when these rows do not fit
+    it, through pandas."""
+    import pyarrow as pa
+
+    recs = _records(campaign, rows, draws)
+    if schema is not None and recs and all(len(r) == len(schema) for r in recs):
+        try:
+            # from_pandas: NaN is stored as null, as pandas stores it
+            return pa.Table.from_arrays([pa.array([r[f.name] for r in recs], type=f.type,
+                                                  from_pandas=True) for f in schema],
+                                        schema=schema), schema
+        except (KeyError, TypeError, ValueError, pa.ArrowException):
+            pass
+    table = pa.Table.from_pandas(_records_frame(recs), preserve_index=False)
+    return table, table.schema
+
+
+def _records(campaign: Campaign, rows: list[dict], draws: Mapping[int, RunDraw]) -> list[dict]:
+    """Rows of one chunk as records of a fixed column layout, by run then controller."""
     metrics = [m for m in _metric_names() if m not in ("status", "completed", "t_end")]
     order = {c: i for i, c in enumerate(campaign.controllers)}
     rows = sorted(rows, key=lambda r: (r["run"], order[r["controller"]]))
@@ -241,10 +287,7 @@ def _frame(campaign: Campaign, rows: list[dict], draws: Mapping[int, RunDraw]):
             rec[m] = math.nan if v is None else float(v)
         rec.update(draws[r["run"]].columns)
         recs.append(rec)
-    df = pd.DataFrame.from_records(recs)
-    df["run"] = df["run"].astype("int64")
-    df["noise_seed"] = df["noise_seed"].astype("int64")
-    return df
+    return recs
 
 
 
