@@ -97,6 +97,19 @@ def test_draws_do_not_depend_on_run_count_and_are_paired(campaign, baseline):
     assert (per_run == 1).all().all(), "every controller must fly the same draws"
 
 
+def test_a_run_seed_is_the_spawned_child_built_alone():
+    """Run i draws from the i-th child of SeedSequence(seed).spawn(runs), without the
+    campaign holding every child (the draws of campaigns before 0.2 are unchanged)."""
+    from hyperftc.experiments.campaign.sampling import run_seed
+
+    for seed in (0, 20240501, 2**70 + 3):
+        kids = np.random.SeedSequence(seed).spawn(300)
+        for r in (0, 1, 17, 299):
+            assert (run_seed(seed, r).generate_state(8) == kids[r].generate_state(8)).all()
+            a = np.random.default_rng(run_seed(seed, r)).random(4)
+            assert (a == np.random.default_rng(kids[r]).random(4)).all()
+
+
 def test_drawn_parameters_recorded_within_bounds(campaign, baseline):
     df = baseline.results
     cl = [n for n in campaign.uncertain_parameters if n.startswith("CL_")]

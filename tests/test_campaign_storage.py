@@ -209,6 +209,50 @@ def test_lazy_analysis_equals_in_memory_analysis(campaign, tmp_path, monkeypatch
     assert analyse_stored(empty, campaign)["runs_done"] == 0
 
 
+@pytest.mark.parametrize("size", [1, 7, 25])
+def test_summary_in_row_groups_equals_direct_computation_on_the_whole_table(campaign, tmp_path,
+                                                                            size):
+    """The summary is one pass over row groups of any size (a run's controllers may fall
+    in two groups): it equals the summary of the whole table, and each part of it equals
+    the same statistic computed directly on every row at once."""
+    from hyperftc.experiments.campaign.statistics import (_drawn_columns, _first_onset,
+                                                          _severity, _summary, classify,
+                                                          sensitivity)
+
+    out = tmp_path / "c"
+    out.mkdir()
+    _fill(campaign, out, CHUNKS)
+    df = _old_merge(out, campaign)
+    whole = analyse(df, campaign)
+    groups = _summary(campaign, (df.iloc[i:i + size] for i in range(0, len(df), size)))
+    assert json.dumps(to_jsonable(groups)) == json.dumps(to_jsonable(whole))
+    for name in campaign.controllers:
+        g = df[df["controller"] == name].reset_index(drop=True)
+        c = whole["controllers"][name]
+        s = classify(g, campaign.criteria).to_numpy()
+        assert (c["n"], c["successes"]) == (len(g), int(s.sum()))
+        assert c["status_counts"] == g["status"].value_counts().to_dict()
+        x = g["max_abs_velocity_error"].to_numpy(float)
+        assert c["metrics"]["max_abs_velocity_error"]["p95"] == np.quantile(x[np.isfinite(x)], 0.95)
+        assert whole["sensitivity"][name] == sensitivity(g, s, _drawn_columns(g))
+        # worst: diverged soonest after the fault, then completed by severity, ties by run
+        status = g["status"].to_numpy()
+        since = g["t_end"].to_numpy(float) - _first_onset(g)
+        ranked = sorted((i for i in range(len(g)) if status[i] != "error"),
+                        key=lambda i: (status[i] != "diverged",
+                                       since[i] if status[i] == "diverged" else 0.0,
+                                       -_severity(g, campaign.criteria)[i], i))
+        assert [w["run"] for w in whole["worst_runs"][name]] == \
+            [int(g["run"][i]) for i in ranked[:campaign.worst_runs]]
+        assert c["error_runs"] == [int(r) for r in g["run"][status == "error"]][:50]
+    err = df[df["status"] == "error"]
+    assert whole["error_runs_total"] == err["run"].nunique()
+    assert [e["run"] for e in whole["errors"]] == sorted(err["run"].unique().tolist())[:50]
+    pid, l1 = (df[df["controller"] == n].set_index("run") for n in ("pid", "l1"))
+    ok_pid, ok_l1 = classify(pid, campaign.criteria), classify(l1, campaign.criteria)
+    assert whole["paired"][0]["only_pid"] == int((ok_pid & ~ok_l1).sum())
+
+
 def test_default_chunk_bounds_the_number_of_parts():
     # small campaigns chunk as before: about four chunks a worker, at most 25 runs
     assert _default_chunk(20, 2) == 3 and _default_chunk(1000, 2) == 25

@@ -31,9 +31,11 @@ class RunDraw:
     seed: int
 
 
-def run_seeds(seed: int, runs: int) -> list:
-    """One :class:`numpy.random.SeedSequence` per run."""
-    return np.random.SeedSequence(seed).spawn(runs)
+def run_seed(seed: int, run: int) -> np.random.SeedSequence:
+    """Run ``run``'s :class:`numpy.random.SeedSequence`: the ``run``-th child that
+    ``SeedSequence(seed).spawn`` makes, built alone (the children of a campaign are not
+    held: a million of them would take 350 MB)."""
+    return np.random.SeedSequence(seed, spawn_key=(run,))
 
 
 def draw_run(campaign, run: int, seed_seq) -> RunDraw:

@@ -265,18 +265,11 @@ class Campaign:
     def uncertain_parameters(self) -> tuple[str, ...]:
         return tuple(sorted(p for u in self.uncertainty for p in u.params))
 
-    def _seeds(self):
-        cache = self.__dict__.get("_seed_cache")
-        if cache is None:
-            cache = sampling.run_seeds(self.seed, self.runs)
-            object.__setattr__(self, "_seed_cache", cache)
-        return cache
-
     def draw(self, run: int) -> RunDraw:
         """The random draws of run ``run`` (:func:`~.sampling.draw_run`)."""
         if not 0 <= run < self.runs:
             raise ConfigError(f"run index {run} outside 0..{self.runs - 1}")
-        return sampling.draw_run(self, run, self._seeds()[run])
+        return sampling.draw_run(self, run, sampling.run_seed(self.seed, run))
 
     def case(self, run: int, controller: str, draw: RunDraw | None = None):
         """The :class:`~hyperftc.simulation.batch.Case` of one run and controller."""

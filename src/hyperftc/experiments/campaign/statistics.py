@@ -150,34 +150,122 @@ class _Columns:
 
 
 def analyse(df, campaign: Campaign) -> dict:
-    """The campaign summary (JSON-ready) from its results table."""
-    runs = df["run"].to_numpy() if len(df) else np.array([], dtype="int64")
-    return _summary(campaign, runs, lambda name: df[(df["controller"] == name).to_numpy()])
+    """The campaign summary (JSON-ready) from its results table (rows by run, then
+    controller)."""
+    return _summary(campaign, [df])
 
 
 def analyse_stored(out, campaign: Campaign, merged=None) -> dict:
-    """:func:`analyse` of the runs stored in folder ``out``, read lazily: the run column,
-    then one controller at a time with only the columns the analysis uses (from the merged
-    table ``merged`` when :func:`~hyperftc.experiments.campaign.storage.write_results` has
-    just written it, else from the parts)."""
-    from hyperftc.experiments.campaign.storage import part_schema, read_columns
+    """:func:`analyse` of the runs stored in folder ``out`` in one pass over its row groups
+    (of the merged table ``merged`` when
+    :func:`~hyperftc.experiments.campaign.storage.write_results` has just written it, else
+    of the parts), only the columns the analysis uses: memory holds one row group and the
+    few numbers a run contributes to the exact statistics (:class:`_Tally`)."""
+    from pathlib import Path
+
+    from hyperftc.experiments.campaign.storage import _row_groups, iter_parts, part_schema
 
     cols = analysis_columns(part_schema(out))
     if not cols:
-        return _summary(campaign, np.array([], dtype="int64"), None)
-    runs = read_columns(out, ["run"], merged=merged)["run"].to_numpy()
-    return _summary(campaign, runs,
-                    lambda name: read_columns(out, cols, controller=name, merged=merged))
+        return _summary(campaign, [])
+    tables = iter_parts(out, cols) if merged is None else _row_groups(Path(merged), cols)
+    return _summary(campaign, (t.to_pandas() for t in tables))
 
 
-def _summary(campaign: Campaign, runs: np.ndarray, group) -> dict:
-    """The summary from the run column of every row and ``group(controller)``, the rows
-    of one controller (sorted by run)."""
+class _Tally:
+    """One controller's share of the summary, fed a row group at a time (its rows sorted
+    by run).  Kept of every run: its number, success, distribution metrics and drawn
+    quantities as compact arrays (what the quantiles, the McNemar pairs and the logistic
+    regression need, exactly); of the rest only counts, the first error runs and the
+    candidates for the worst runs."""
+
+    def __init__(self, name: str, campaign: Campaign):
+        self.name, self.campaign = name, campaign
+        self.n = 0
+        self.counts: dict = {}  # status -> rows, in order of first appearance
+        self.runs: list = []
+        self.success: list = []
+        self.metrics: dict = {}
+        self.drawn: list | None = None
+        self.X: list = []
+        self.error_runs: list = []  # every run this controller could not fly
+        self.errors: list = []  # (run, reason) of the first 50 of them
+        self.worst: list = []  # (sort key, record) of each group's worst runs
+
+    def add(self, g) -> None:
+        crit, k_worst = self.campaign.criteria, self.campaign.worst_runs
+        s = classify(g, crit).to_numpy()
+        if self.drawn is None:
+            self.drawn = _drawn_columns(g)
+            self.metrics = {m: [] for m in DISTRIBUTION_METRICS if m in g}
+        base = self.n
+        self.n += len(g)
+        for a, b in g["status"].value_counts(sort=False).items():
+            self.counts[str(a)] = self.counts.get(str(a), 0) + int(b)
+        run = g["run"].to_numpy(dtype="int64", copy=True)  # copies: a view keeps its block
+        self.runs.append(run)
+        self.success.append(s)
+        for m, parts in self.metrics.items():
+            parts.append(g[m].to_numpy(dtype=float, copy=True))
+        self.X.append(np.column_stack([g[c].to_numpy(dtype=float) for c in self.drawn])
+                      if self.drawn else np.empty((len(g), 0)))
+        status = g["status"].to_numpy()
+        err = status == "error"
+        self.error_runs.append(run[err])
+        if len(self.errors) < 50:
+            self.errors += list(zip(run[err][:50].tolist(), g["reason"].to_numpy()[err][:50]))
+        # diverged runs first, soonest after the fault first; then completed runs by their
+        # largest error relative to its threshold; runs that could not start are listed apart
+        sev = _severity(g, crit)
+        since = g["t_end"].to_numpy(dtype=float) - _first_onset(g)
+        rank = np.where(status == "diverged", 0, np.where(status == "ok", 1, 2))
+        key2 = np.where(rank == 0, since, 0.0)
+        key3 = -np.nan_to_num(sev, posinf=1e300)
+        order = [int(i) for i in np.lexsort((key3, key2, rank)) if rank[i] < 2][:k_worst]
+        for i in order:  # ties keep the run order, as one sort of every row would
+            row = g.iloc[i]
+            factors = {c[len("factor_"):]: float(row[c]) for c in g.columns if c.startswith("factor_")}
+            self.worst.append(((int(rank[i]), float(key2[i]), float(key3[i]), base + i), {
+                "run": int(row["run"]), "controller": self.name, "status": row["status"],
+                "reason": row["reason"], "success": bool(s[i]), "t_end": float(row["t_end"]),
+                "severity": float(sev[i]), "time_after_fault": float(since[i]),
+                "max_abs_velocity_error": float(row["max_abs_velocity_error"]),
+                "max_abs_altitude_error": float(row["max_abs_altitude_error"]),
+                "elevator_effort_rms_deg": float(row["elevator_effort_rms_deg"]),
+                "faults": row["faults"], "factors": factors,
+                "drawn": {c: row[c] for c in self.drawn if not c.startswith("factor_")},
+                "command": campaign_command(self.campaign, int(row["run"]), self.name)}))
+        self.worst = sorted(self.worst, key=lambda w: w[0])[:k_worst]
+
+    def summary(self) -> tuple[dict, list, list]:
+        """(the controller's entry, its sensitivity rows, its worst runs)."""
+        import pandas as pd
+
+        s = np.concatenate(self.success).astype(bool) if self.success else np.zeros(0, bool)
+        n, k = self.n, int(s.sum())
+        lo, hi = wilson_interval(k, n)
+        counts = sorted(self.counts.items(), key=lambda kv: -kv[1])  # stable: first seen first
+        entry = {"n": n, "successes": k, "success_rate": k / n if n else math.nan,
+                 "ci_low": lo, "ci_high": hi, "confidence": 0.95,
+                 "status_counts": dict(counts),
+                 "metrics": {m: _stats(np.concatenate(v)) for m, v in self.metrics.items()}}
+        drawn = self.drawn or []
+        X = pd.DataFrame(np.concatenate(self.X) if self.X else np.empty((0, len(drawn))),
+                         columns=drawn)
+        sens = sensitivity(X, s, drawn)
+        entry["error_runs"] = [int(r) for r in np.concatenate(self.error_runs)[:50]] \
+            if self.error_runs else []
+        return entry, sens, [w for _, w in self.worst]
+
+
+def _summary(campaign: Campaign, frames) -> dict:
+    """The summary from ``frames``: the results in row groups (DataFrames, rows by run then
+    controller, the groups in run order), read once."""
     import pandas as pd
 
     crit = campaign.criteria
     out: dict = {"name": campaign.name, "scenario": campaign.scenario, "runs": campaign.runs,
-                 "runs_done": int(np.unique(runs).size),
+                 "runs_done": 0,
                  "controller_names": list(campaign.controllers), "seed": campaign.seed,
                  "duration": campaign.duration, "dt": campaign.dt,
                  "settling_time": campaign.settling_time,
@@ -187,55 +275,26 @@ def _summary(campaign: Campaign, runs: np.ndarray, group) -> dict:
     out["controllers"] = ctrl
     out["sensitivity"] = {}
     out["worst_runs"] = {}
-    if not runs.size:
+    tallies = {name: _Tally(name, campaign) for name in campaign.controllers}
+    runs = []
+    for df in frames:
+        if not len(df):
+            continue
+        runs.append(df["run"].to_numpy())
+        names = df["controller"].to_numpy()
+        for name, t in tallies.items():
+            t.add(df[names == name])
+    if not runs:
         return out
-    outcomes, errors = [], []
-    for name in campaign.controllers:
-        g = group(name)
-        s = classify(g, crit).to_numpy()
-        drawn = _drawn_columns(g)
-        outcomes.append(pd.DataFrame({"run": g["run"].to_numpy(), "controller": name, "_s": s}))
-        e = g[(g["status"] == "error").to_numpy()]
-        errors.append(pd.DataFrame({"run": e["run"].to_numpy(), "reason": e["reason"].to_numpy()}))
-        n, k = int(len(g)), int(s.sum())
-        lo, hi = wilson_interval(k, n)
-        statuses = g["status"].value_counts().to_dict()
-        ctrl[name] = {"n": n, "successes": k, "success_rate": k / n if n else math.nan,
-                      "ci_low": lo, "ci_high": hi, "confidence": 0.95,
-                      "status_counts": {str(a): int(b) for a, b in statuses.items()},
-                      "metrics": {m: _stats(g[m].to_numpy(dtype=float)) for m in DISTRIBUTION_METRICS
-                                  if m in g}}
-        out["sensitivity"][name] = sensitivity(g.reset_index(drop=True), s, drawn)
-        sev = _severity(g, crit)
-        status = g["status"].to_numpy()
-        since = g["t_end"].to_numpy(dtype=float) - _first_onset(g)
-        # diverged runs first, soonest after the fault first; then completed runs by their
-        # largest error relative to its threshold; runs that could not start are listed apart
-        rank = np.where(status == "diverged", 0, np.where(status == "ok", 1, 2))
-        order = np.lexsort((-np.nan_to_num(sev, posinf=1e300), np.where(rank == 0, since, 0.0), rank))
-        order = [i for i in order if rank[i] < 2]
-        ctrl[name]["error_runs"] = [int(r) for r in g["run"][status == "error"]][:50]
-        worst = []
-        for i in order[:campaign.worst_runs]:
-            row = g.iloc[int(i)]
-            run = int(row["run"])
-            factors = {c[len("factor_"):]: float(row[c]) for c in g.columns if c.startswith("factor_")}
-            worst.append({
-                "run": run, "controller": name, "status": row["status"], "reason": row["reason"],
-                "success": bool(s[int(i)]), "t_end": float(row["t_end"]),
-                "severity": float(sev[int(i)]),
-                "time_after_fault": float(since[int(i)]),
-                "max_abs_velocity_error": float(row["max_abs_velocity_error"]),
-                "max_abs_altitude_error": float(row["max_abs_altitude_error"]),
-                "elevator_effort_rms_deg": float(row["elevator_effort_rms_deg"]),
-                "faults": row["faults"], "factors": factors,
-                "drawn": {c: row[c] for c in drawn if not c.startswith("factor_")},
-                "command": campaign_command(campaign, run, name)})
-        out["worst_runs"][name] = worst
+    out["runs_done"] = int(np.unique(np.concatenate(runs)).size)
+    for name, t in tallies.items():
+        ctrl[name], out["sensitivity"][name], out["worst_runs"][name] = t.summary()
     # paired comparison (same draws)
     paired = []
-    piv = pd.concat(outcomes, ignore_index=True).pivot_table(index="run", columns="controller",
-                                                             values="_s", aggfunc="first")
+    piv = pd.concat([pd.DataFrame({"run": np.concatenate(t.runs), "controller": name,
+                                   "_s": np.concatenate(t.success)})
+                     for name, t in tallies.items()], ignore_index=True) \
+        .pivot_table(index="run", columns="controller", values="_s", aggfunc="first")
     names = [c for c in campaign.controllers if c in piv.columns]
     from scipy.stats import binomtest
 
@@ -251,10 +310,15 @@ def _summary(campaign: Campaign, runs: np.ndarray, group) -> dict:
                            "mcnemar_p": float(binomtest(min(only_a, only_b), disc, 0.5).pvalue)
                            if disc else 1.0})
     out["paired"] = paired
-    # a run that cannot be flown: once, with the first controller's reason (table order)
-    err = pd.concat(errors, ignore_index=True).sort_values("run", kind="stable").drop_duplicates("run")
-    out["errors"] = [{"run": int(r), "reason": str(m)} for r, m in zip(err["run"], err["reason"])][:50]
-    out["error_runs_total"] = int(len(err))
+    # a run that cannot be flown: once, with the first controller's reason (table order);
+    # the first 50 such runs are among each controller's own first 50
+    first: dict = {}
+    for t in tallies.values():
+        for r, m in t.errors:
+            first.setdefault(r, m)
+    out["errors"] = [{"run": int(r), "reason": str(first[r])} for r in sorted(first)][:50]
+    every = [np.concatenate(t.error_runs) for t in tallies.values() if t.error_runs]
+    out["error_runs_total"] = int(np.unique(np.concatenate(every)).size) if every else 0
     return out
 
 
