@@ -190,10 +190,11 @@ def test_lazy_analysis_equals_in_memory_analysis(campaign, tmp_path, monkeypatch
     mem = analyse(df, campaign)
     lazy = analyse_stored(out, campaign)
     assert json.dumps(to_jsonable(lazy)) == json.dumps(to_jsonable(mem))
-    # from the merged table, a row group at a time (several: groups cut across controllers)
+    # from the merged table, a batch at a time
     import pyarrow.parquet as pq
 
     monkeypatch.setattr(storage, "ROW_GROUP_ROWS", 25)
+    monkeypatch.setattr(storage, "READ_BATCH_ROWS", 7)  # batches cut across groups and runs
     write_results(out)
     assert pq.ParquetFile(out / "results.parquet").num_row_groups == 5
     merged = analyse_stored(out, campaign, merged=out / "results.parquet")

@@ -120,7 +120,9 @@ def sensitivity(df, success, columns: Sequence[str]) -> list[dict]:
         used.append(c)
     if rows:
         X = np.column_stack([df[c].to_numpy(dtype=float) for c in used])
-        X = (X - X.mean(axis=0)) / X.std(axis=0)
+        mean, sd = X.mean(axis=0), X.std(axis=0)
+        X -= mean  # in place: the same numbers as (X - mean) / sd, one copy of X fewer
+        X /= sd
         coef = _logistic(X, fail)
         for row, b in zip(rows, coef):
             row["logit_coef_per_sd"] = float(b)
@@ -250,9 +252,9 @@ class _Tally:
                  "status_counts": dict(counts),
                  "metrics": {m: _stats(np.concatenate(v)) for m, v in self.metrics.items()}}
         drawn = self.drawn or []
-        X = pd.DataFrame(np.concatenate(self.X) if self.X else np.empty((0, len(drawn))),
-                         columns=drawn)
-        sens = sensitivity(X, s, drawn)
+        X = np.concatenate(self.X) if self.X else np.empty((0, len(drawn)))
+        self.X = []  # the chunks go as the whole is made
+        sens = sensitivity(pd.DataFrame(X, columns=drawn, copy=False), s, drawn)
         entry["error_runs"] = [int(r) for r in np.concatenate(self.error_runs)[:50]] \
             if self.error_runs else []
         return entry, sens, [w for _, w in self.worst]
