@@ -236,7 +236,7 @@ def run_campaign(campaign: "Campaign | str | Path | Mapping", out: str | Path, *
         complete = store.complete
         merged = out / "results.parquet"
         write_results(out, merged)  # streamed, part by part
-        # the columns it needs, a controller at a time, from the table just merged
+        # one pass over the columns it needs, from the table just merged
         summary = analyse_stored(out, campaign, merged=merged)
         summary.update({"campaign_hash": campaign.hash(), "complete": complete,
                         "out": str(out),
