@@ -17,6 +17,8 @@ limits                   tightened elevator limits (5 deg) and phi limits give T
 bad conditions           StateError for V <= 0, NaN/inf, V or h outside the validity range
 C_D^0 variants           the printed -0.01988 and Parker's +0.010131 both trim; the latter
                          needs more phi (more drag) in proportion to the drag difference
+compiled kernels         the residual is the plant's derivatives; the Newton polish's
+                         Jacobian is the central differences of that residual, to the bit
 =======================  ================================================================
 """
 
@@ -236,3 +238,36 @@ def test_compiled_residual_is_the_plant_derivatives():
         got = np.empty(6)
         _residual(z, V, h, g, p, target, scale, np.empty(N_STATES), np.empty(N_STATES), got)
         np.testing.assert_array_equal(got, want)
+
+
+def test_compiled_newton_step_is_central_differences_of_the_residual():
+    """The polish's compiled residual and Jacobian are the residual at z and, column by
+    column, (r(z + 1e-7 e_j) - r(z - 1e-7 e_j)) / 2e-7 of the residual itself, to the bit."""
+    from hyperftc.vehicle.model import Vehicle
+    from hyperftc.vehicle.parameters import N_STATES
+    from hyperftc.vehicle.trim import _residual, _residual_and_jacobian
+
+    p = Vehicle().packed
+    rng = np.random.default_rng(6)
+    wx, wd = np.empty(N_STATES), np.empty(N_STATES)
+    for _ in range(20):
+        z = np.array([rng.uniform(-0.05, 0.1), rng.uniform(-0.3, 0.3), rng.uniform(0.05, 1.0),
+                      *rng.normal(0, 0.5, 3)])
+        args = (rng.uniform(7000, 11000), rng.uniform(75000, 105000), rng.uniform(-0.05, 0.05),
+                p, rng.normal(size=6), rng.uniform(0.1, 10, 6), wx, wd)
+
+        def res(v):
+            out = np.empty(6)
+            _residual(v, *args[:3], *args[3:], out)
+            return out
+
+        want = np.empty((6, 6))
+        for j in range(6):
+            dz = np.zeros(6)
+            dz[j] = 1e-7
+            want[:, j] = (res(z + dz) - res(z - dz)) / 2e-7
+        r, J = np.empty(6), np.empty((6, 6))
+        _residual_and_jacobian(z, *args, r, J, *(np.empty(6) for _ in range(4)))
+        np.testing.assert_array_equal(r, res(z))
+        np.testing.assert_array_equal(J, want)
+        assert np.all(np.isfinite(J)) and np.abs(J).max() > 0

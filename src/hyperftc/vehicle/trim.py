@@ -105,6 +105,22 @@ def _residual(z, velocity, altitude, gamma, p, target, scale, x, d, out):
         out[i] = (d[_ROWS[i]] - target[i]) * scale[i]
 
 
+@kernel
+def _residual_and_jacobian(z, velocity, altitude, gamma, p, target, scale, x, d, r, J, zp, zm, rp, rm):
+    """``r`` = the trim residual at ``z`` and ``J`` = its central-difference Jacobian
+    (steps of 1e-7), as the Newton polish of :func:`_trim` uses them."""
+    _residual(z, velocity, altitude, gamma, p, target, scale, x, d, r)
+    for j in range(z.shape[0]):
+        for i in range(z.shape[0]):
+            step = 1e-7 if i == j else 0.0
+            zp[i] = z[i] + step
+            zm[i] = z[i] - step
+        _residual(zp, velocity, altitude, gamma, p, target, scale, x, d, rp)
+        _residual(zm, velocity, altitude, gamma, p, target, scale, x, d, rm)
+        for i in range(r.shape[0]):
+            J[i, j] = (rp[i] - rm[i]) / 2e-7
+
+
 def trim(params: VehicleParameters, velocity: float, altitude: float,
          flight_path_angle: float = 0.0, *, check_limits: bool = True, acceleration: float = 0.0,
          flight_path_rate: float = 0.0) -> TrimPoint:
@@ -187,14 +203,12 @@ def _trim(params: VehicleParameters, velocity: float, altitude: float,
         z0 = _modal_statics(z0, params, qS)
     sol = optimize.root(residual, z0, method="hybr", options={"xtol": 1e-14})
     z = sol.x
-    # Newton polish with a central-difference Jacobian
+    # Newton polish with a central-difference Jacobian (one compiled call an iteration)
+    r, J = np.empty(6), np.empty((6, 6))
+    work = [np.empty(6) for _ in range(4)]
     for _ in range(4):
-        r = residual(z)
-        J = np.empty((6, 6))
-        for j in range(6):
-            dz = np.zeros(6)
-            dz[j] = 1e-7
-            J[:, j] = (residual(z + dz) - residual(z - dz)) / 2e-7
+        z = np.ascontiguousarray(z, dtype=np.float64)
+        _residual_and_jacobian(z, V, h, g, p, target, scale, work_x, work_d, r, J, *work)
         try:
             z = z - np.linalg.solve(J, r)
         except np.linalg.LinAlgError:
