@@ -15,7 +15,10 @@ In one process and on one pool of worker processes (started once):
    workers: drawing, case building, trims, the loops, metrics, chunked Parquet storage, the
    merged table and the analysis (no report).  Rate = simulations / wall time;
 3. the ratio campaign / capacity (the goal is >= 0.85), and the peak resident memory of this
-   process and of its workers (``getrusage``; a worker's peak is the largest of any worker).
+   process and of its workers (``getrusage``; a worker's peak is the largest of any worker);
+4. the same ratio measured inside the campaign: the time its runs spent in the compiled loop
+   over the workers' time (``summary.json`` ``session.loop_fraction``), which a slowing or
+   speeding machine moves no more than the campaign itself.
 
 ``--no-hf`` runs the campaign with ``hf_metrics = false`` (no elevator FFT a run).
 ``--cold`` also times the campaign on freshly started workers (what a single command-line
@@ -85,7 +88,10 @@ def time_campaign(campaign, workers: int, tmp: Path, label: str, **kw) -> dict:
     res = run_campaign(campaign, out, workers=workers, report=False, **kw)
     wall = time.perf_counter() - t0
     sims = campaign.runs * len(campaign.controllers)
-    return {"wall_s": wall, "sims": sims, "sims_per_s": sims / wall, "results": res.results}
+    loop_s = res.summary["session"]["loop_s"]
+    return {"wall_s": wall, "sims": sims, "sims_per_s": sims / wall, "results": res.results,
+            "loop_s": loop_s, "in_campaign_ratio": loop_s / (wall * workers),
+            "in_campaign_loop_ms": 1e3 * loop_s / sims}
 
 
 def main(argv=None) -> int:
@@ -144,6 +150,8 @@ def main(argv=None) -> int:
         report.update({"loop_capacity_before_sims_per_s": before["sims_per_s"],
                        "loop_capacity_after_sims_per_s": after["sims_per_s"]})
         ratio = warm["sims_per_s"] / cap["sims_per_s"]
+        report.update({"in_campaign_ratio": warm["in_campaign_ratio"],
+                       "in_campaign_loop_ms": warm["in_campaign_loop_ms"]})
         report.update({"loop_capacity_sims_per_s": cap["sims_per_s"], "mean_loop_ms": cap["mean_loop_ms"],
                        "campaign_sims_per_s": warm["sims_per_s"], "campaign_wall_s": warm["wall_s"],
                        "ratio": ratio})
@@ -162,6 +170,9 @@ def main(argv=None) -> int:
     report["peak_rss_parent_mb"] = _rss_mb(resource.RUSAGE_SELF)
     report["peak_rss_worker_mb"] = _rss_mb(resource.RUSAGE_CHILDREN)
     say(f"ratio campaign / loop capacity: {ratio:.2f} (goal >= 0.85)")
+    say(f"in the campaign itself: its loops took {report['in_campaign_loop_ms']:.2f} ms each, "
+        f"{report['in_campaign_ratio']:.2f} of the workers' time (summary.json session.loop_fraction: "
+        f"the same ratio, immune to the machine's drift)")
     say(f"peak RSS: this process {report['peak_rss_parent_mb']:.0f} MB, "
         f"largest worker {report['peak_rss_worker_mb']:.0f} MB")
     if args.json:

@@ -87,6 +87,16 @@ def test_same_seed_same_results_across_workers_and_chunks(campaign, baseline, tm
     assert len(list((tmp_path / "w2c1" / "parts").glob("part-*.parquet"))) == campaign.runs
 
 
+def test_session_reports_the_time_its_runs_spent_in_the_loop(campaign, baseline):
+    """summary["session"]: loop_s, the runs' compiled-loop time (not stored per run), and
+    loop_fraction = loop_s / (wall x workers), which a campaign can only approach."""
+    sess = baseline.summary["session"]
+    assert 0 < sess["loop_s"] < sess["wall_s"]
+    assert sess["loop_fraction"] == pytest.approx(sess["loop_s"] / sess["wall_s"], abs=1e-3)
+    assert 0 < sess["loop_fraction"] < 1
+    assert not [c for c in baseline.results.columns if "loop" in c]
+
+
 def test_draws_do_not_depend_on_run_count_and_are_paired(campaign, baseline):
     bigger = campaign.replace(runs=campaign.runs + 4)
     for i in range(campaign.runs):

@@ -122,9 +122,11 @@ def _conditions(spec):
     return as_conditions(spec)
 
 
-def run_case(case: Case | Mapping) -> dict:
+def run_case(case: Case | Mapping, loop_seconds: list | None = None) -> dict:
     """Run one case; returns ``{"key", "status", "reason", metrics...}`` (never raises for
-    a failed run; raises :class:`HyperftcError` only for a malformed case)."""
+    a failed run; raises :class:`HyperftcError` only for a malformed case).  A
+    ``loop_seconds`` list gets the wall time of the run's compiled loop appended (a run
+    that cannot start appends nothing)."""
     from hyperftc.simulation.simulate import run_arrays
 
     if not isinstance(case, Case):
@@ -139,6 +141,8 @@ def run_case(case: Case | Mapping) -> dict:
             out.update({"status": "error", "reason": str(exc), "t_end": 0.0, "completed": False})
             return out
         raise
+    if loop_seconds is not None:
+        loop_seconds.append(raw.loop_seconds)
     out.update(raw.metrics(hf=case.hf_metrics is not False))  # accumulated by the loop
     out["reason"] = raw.reason
     return out

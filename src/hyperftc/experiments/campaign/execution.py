@@ -29,14 +29,20 @@ from hyperftc.simulation.executor import (WorkerError, interrupt_on_sigterm, run
 from hyperftc.fileio import atomic_write_text, check_target, to_jsonable
 
 
+#: A row's key (not stored) for the wall time of its compiled loop: the session's
+#: ``loop_s`` and ``loop_fraction`` in ``summary.json``.
+LOOP_SECONDS = "_loop_seconds"
+
+
 def _run_chunk(payload: list) -> list[dict]:
     """Worker side: run ``[(run, controller, case_dict), ...]``; one row per case."""
     from hyperftc.simulation.batch import Case, run_case
 
     rows = []
     for run, ctrl, case in payload:
+        loop: list = []
         try:
-            r = run_case(case)
+            r = run_case(case, loop_seconds=loop)
         except Exception as exc:  # a run that cannot even start is recorded, not fatal
             try:
                 key = Case.from_dict(case).key()
@@ -44,7 +50,7 @@ def _run_chunk(payload: list) -> list[dict]:
                 key = ""
             r = {"key": key, "status": "error", "reason": f"{type(exc).__name__}: {exc}",
                  "t_end": 0.0, "completed": False}
-        rows.append({"run": int(run), "controller": ctrl, **r})
+        rows.append({"run": int(run), "controller": ctrl, **r, LOOP_SECONDS: sum(loop)})
     return rows
 
 def _preload(report: bool):
@@ -191,7 +197,7 @@ def run_campaign(campaign: "Campaign | str | Path | Mapping", out: str | Path, *
         bar = _progress_bar(sum(b - a for a, b in chunks) * n_ctrl, progress, campaign.name)
         bar.update(0)
         draws: dict[int, RunDraw] = {}
-        stats = {"chunks": 0}
+        stats = {"chunks": 0, "loop_s": 0.0}
 
         def payload(ch):
             items = []
@@ -207,6 +213,7 @@ def run_campaign(campaign: "Campaign | str | Path | Mapping", out: str | Path, *
             if keys != expect:  # pragma: no cover - defensive
                 raise CampaignError(f"chunk {ch[0]}-{ch[1]} came back with the wrong runs")
             store.write_rows(ch[0], ch[1], rows, draws)
+            stats["loop_s"] += sum(float(r.get(LOOP_SECONDS, 0.0)) for r in rows)
             for r in range(*ch):
                 draws.pop(r, None)
             stats["chunks"] += 1
@@ -240,10 +247,7 @@ def run_campaign(campaign: "Campaign | str | Path | Mapping", out: str | Path, *
         summary = analyse_stored(out, campaign, merged=merged)
         summary.update({"campaign_hash": campaign.hash(), "complete": complete,
                         "out": str(out),
-                        "session": {"chunks_run": stats["chunks"], "chunk_size": size,
-                                    "executor": "dask" if client is not None else
-                                    ("in-process" if slots == 1 else f"{slots} processes"),
-                                    "wall_s": round(time.perf_counter() - t0, 3)}})
+                        "session": _session(stats, size, slots, client, time.perf_counter() - t0)})
         if report and complete and store.n_done:
             summary["report"] = str(write_report(out, campaign, None, summary, merged=merged))
         atomic_write_text(out / "summary.json", json.dumps(to_jsonable(summary), indent=1) + "\n")
@@ -256,6 +260,17 @@ def run_campaign(campaign: "Campaign | str | Path | Mapping", out: str | Path, *
                 pass
         _close(store)
         store.unlock()
+
+
+def _session(stats: dict, size: int, slots: int, client, wall: float) -> dict:
+    """``summary["session"]``: this session's chunks, executor and wall time, and the
+    time its runs spent in the compiled loop: ``loop_fraction`` = loop time / (wall time
+    x workers), the campaign's rate against the loop's capacity on the same workers."""
+    return {"chunks_run": stats["chunks"], "chunk_size": size,
+            "executor": "dask" if client is not None else
+            ("in-process" if slots == 1 else f"{slots} processes"),
+            "wall_s": round(wall, 3), "loop_s": round(stats["loop_s"], 3),
+            "loop_fraction": round(stats["loop_s"] / (wall * slots), 4) if wall > 0 else None}
 
 
 def _close(store: _Store) -> None:
