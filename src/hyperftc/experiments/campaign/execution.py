@@ -53,6 +53,7 @@ def _run_chunk(payload: list) -> list[dict]:
         rows.append({"run": int(run), "controller": ctrl, **r, LOOP_SECONDS: sum(loop)})
     return rows
 
+
 def _preload(report: bool):
     """Import the libraries of the analysis (and of the report) in a background thread,
     while the runs are flown: not after the last run, with the workers idle.  Returns the

@@ -165,12 +165,12 @@ def analyse_stored(out, campaign: Campaign, merged=None) -> dict:
     few numbers a run contributes to the exact statistics (:class:`_Tally`)."""
     from pathlib import Path
 
-    from hyperftc.experiments.campaign.storage import _row_groups, iter_parts, part_schema
+    from hyperftc.experiments.campaign.storage import _batches, iter_parts, part_schema
 
     cols = analysis_columns(part_schema(out))
     if not cols:
         return _summary(campaign, [])
-    tables = iter_parts(out, cols) if merged is None else _row_groups(Path(merged), cols)
+    tables = iter_parts(out, cols) if merged is None else _batches(Path(merged), cols)
     return _summary(campaign, (t.to_pandas() for t in tables))
 
 
@@ -235,8 +235,7 @@ class _Tally:
                 "max_abs_altitude_error": float(row["max_abs_altitude_error"]),
                 "elevator_effort_rms_deg": float(row["elevator_effort_rms_deg"]),
                 "faults": row["faults"], "factors": factors,
-                "drawn": {c: row[c] for c in self.drawn if not c.startswith("factor_")},
-                "command": campaign_command(self.campaign, int(row["run"]), self.name)}))
+                "drawn": {c: row[c] for c in self.drawn if not c.startswith("factor_")}}))
         self.worst = sorted(self.worst, key=lambda w: w[0])[:k_worst]
 
     def summary(self) -> tuple[dict, list, list]:
@@ -257,7 +256,10 @@ class _Tally:
         sens = sensitivity(pd.DataFrame(X, columns=drawn, copy=False), s, drawn)
         entry["error_runs"] = [int(r) for r in np.concatenate(self.error_runs)[:50]] \
             if self.error_runs else []
-        return entry, sens, [w for _, w in self.worst]
+        # the replay command only for the runs that made the list
+        worst = [{**w, "command": campaign_command(self.campaign, w["run"], self.name)}
+                 for _, w in self.worst]
+        return entry, sens, worst
 
 
 def _summary(campaign: Campaign, frames) -> dict:

@@ -348,7 +348,7 @@ def read_columns(out: str | Path, columns: Sequence[str], controller: str | None
     40,000 runs' 33 columns; reading part by part without pre-buffering, by 80 MB).
 
     ``merged``: read instead the merged table :func:`write_results` has just written from
-    these parts (one file, a row group at a time: no per-part footer to parse)."""
+    these parts (one file, in batches: no per-part footer to parse)."""
     import pandas as pd
     import pyarrow as pa
     import pyarrow.compute as pc
@@ -359,7 +359,7 @@ def read_columns(out: str | Path, columns: Sequence[str], controller: str | None
         return pd.DataFrame(columns=columns)
     cols = list(dict.fromkeys(["run", "controller", *columns]))
     tables = []
-    for t in (iter_parts(out, cols) if merged is None else _row_groups(Path(merged), cols)):
+    for t in (iter_parts(out, cols) if merged is None else _batches(Path(merged), cols)):
         if controller is not None:
             t = t.filter(pc.equal(t.column("controller"), controller))
         tables.append(t.select(columns))
@@ -371,7 +371,7 @@ def read_columns(out: str | Path, columns: Sequence[str], controller: str | None
 READ_BATCH_ROWS = 4096
 
 
-def _row_groups(path: Path, columns: Sequence[str]) -> Iterator:
+def _batches(path: Path, columns: Sequence[str]) -> Iterator:
     """The merged table at ``path``, ``columns`` only, as tables of up to
     :data:`READ_BATCH_ROWS` rows, in order."""
     import pyarrow as pa
