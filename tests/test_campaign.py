@@ -92,7 +92,7 @@ def test_session_reports_the_time_its_runs_spent_in_the_loop(campaign, baseline)
     loop_fraction = loop_s / (wall x workers), which a campaign can only approach."""
     sess = baseline.summary["session"]
     assert 0 < sess["loop_s"] < sess["wall_s"]
-    assert sess["loop_fraction"] == pytest.approx(sess["loop_s"] / sess["wall_s"], abs=1e-3)
+    assert sess["loop_fraction"] == pytest.approx(sess["loop_s"] / sess["wall_s"], rel=0.01, abs=1e-4)
     assert 0 < sess["loop_fraction"] < 1
     assert not [c for c in baseline.results.columns if "loop" in c]
 

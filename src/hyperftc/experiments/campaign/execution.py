@@ -270,7 +270,7 @@ def _session(stats: dict, size: int, slots: int, client, wall: float) -> dict:
     return {"chunks_run": stats["chunks"], "chunk_size": size,
             "executor": "dask" if client is not None else
             ("in-process" if slots == 1 else f"{slots} processes"),
-            "wall_s": round(wall, 3), "loop_s": round(stats["loop_s"], 3),
+            "wall_s": round(wall, 3), "loop_s": round(stats["loop_s"], 6),
             "loop_fraction": round(stats["loop_s"] / (wall * slots), 4) if wall > 0 else None}
 
 
