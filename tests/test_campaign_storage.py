@@ -210,12 +210,14 @@ def test_lazy_analysis_equals_in_memory_analysis(campaign, tmp_path, monkeypatch
     assert analyse_stored(empty, campaign)["runs_done"] == 0
 
 
-@pytest.mark.parametrize("size", [1, 7, 25])
+@pytest.mark.parametrize("size,missing", [(1, False), (7, False), (25, False), (7, True)])
 def test_summary_in_row_groups_equals_direct_computation_on_the_whole_table(campaign, tmp_path,
-                                                                            size):
+                                                                            size, missing):
     """The summary is one pass over row groups of any size (a run's controllers may fall
     in two groups): it equals the summary of the whole table, and each part of it equals
-    the same statistic computed directly on every row at once."""
+    the same statistic computed directly on every row at once.  ``missing``: the second
+    controller lacks some runs, so it cannot share the first one's draws (from the run
+    where they part)."""
     from hyperftc.experiments.campaign.statistics import (_drawn_columns, _first_onset,
                                                           _severity, _summary, classify,
                                                           sensitivity)
@@ -224,6 +226,9 @@ def test_summary_in_row_groups_equals_direct_computation_on_the_whole_table(camp
     out.mkdir()
     _fill(campaign, out, CHUNKS)
     df = _old_merge(out, campaign)
+    if missing:
+        gone = (df["controller"] == "l1") & df["run"].isin([23, 24, 40])
+        df = df[~gone].reset_index(drop=True)
     whole = analyse(df, campaign)
     groups = _summary(campaign, (df.iloc[i:i + size] for i in range(0, len(df), size)))
     assert json.dumps(to_jsonable(groups)) == json.dumps(to_jsonable(whole))
@@ -252,6 +257,7 @@ def test_summary_in_row_groups_equals_direct_computation_on_the_whole_table(camp
     pid, l1 = (df[df["controller"] == n].set_index("run") for n in ("pid", "l1"))
     ok_pid, ok_l1 = classify(pid, campaign.criteria), classify(l1, campaign.criteria)
     assert whole["paired"][0]["only_pid"] == int((ok_pid & ~ok_l1).sum())
+    assert whole["paired"][0]["runs"] == len(pid.index.intersection(l1.index)) == 60 - 3 * missing
 
 
 def test_default_chunk_bounds_the_number_of_parts():

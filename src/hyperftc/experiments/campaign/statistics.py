@@ -83,12 +83,10 @@ def _drawn_columns(df) -> list[str]:
     return cols
 
 
-def _logistic(X: np.ndarray, y: np.ndarray, ridge: float = 1.0) -> np.ndarray:
-    """Coefficients of a lightly L2-regularised logistic regression on standardised X."""
+def _logistic(A: np.ndarray, y: np.ndarray, ridge: float = 1.0) -> np.ndarray:
+    """Coefficients of a lightly L2-regularised logistic regression on the design matrix
+    ``A`` (a column of ones, then the standardised regressors), the intercept not returned."""
     from scipy.optimize import minimize
-
-    n, k = X.shape
-    A = np.hstack([np.ones((n, 1)), X])
 
     def f(b):
         z = A @ b
@@ -98,37 +96,53 @@ def _logistic(X: np.ndarray, y: np.ndarray, ridge: float = 1.0) -> np.ndarray:
         g[1:] += ridge * b[1:]
         return loss, g
 
-    res = minimize(f, np.zeros(k + 1), jac=True, method="L-BFGS-B")
+    res = minimize(f, np.zeros(A.shape[1]), jac=True, method="L-BFGS-B")
     return res.x[1:]
 
 
 def sensitivity(df, success, columns: Sequence[str]) -> list[dict]:
     """Failure vs each drawn quantity: point-biserial correlation (with p-value) and the
     logistic-regression coefficient per standard deviation; sorted by |correlation|."""
+    A = np.ones((len(df), 1 + len(columns)))
+    for j, c in enumerate(columns, 1):
+        A[:, j] = df[c].to_numpy(dtype=float)
+    return _sensitivities(A, columns, [success])[0]
+
+
+def _sensitivities(A: np.ndarray, columns: Sequence[str], successes: Sequence) -> list[list[dict]]:
+    """:func:`sensitivity` of each of ``successes`` (controllers that flew the same runs)
+    against the drawn quantities in columns 1.. of ``A`` (column 0 ones), which it reuses in
+    place for the regressions: no copy of the regressors, standardised once."""
     from scipy import stats
 
-    fail = (~np.asarray(success, bool)).astype(float)
-    if fail.size < 3 or fail.min() == fail.max():
-        return []
-    rows, used = [], []
-    for c in columns:
-        x = df[c].to_numpy(dtype=float)
-        if not np.all(np.isfinite(x)) or np.ptp(x) == 0:
-            continue
-        r, p = stats.pointbiserialr(fail, x)
-        rows.append({"parameter": c, "correlation": float(r), "p_value": float(p)})
-        used.append(c)
-    if rows:
-        X = np.column_stack([df[c].to_numpy(dtype=float) for c in used])
+    used = [0] + [j for j in range(1, A.shape[1])
+                  if np.all(np.isfinite(A[:, j])) and np.ptp(A[:, j]) != 0]
+    out, fails = [], []
+    for success in successes:
+        fail = (~np.asarray(success, bool)).astype(float)
+        rows = []
+        if fail.size >= 3 and fail.min() != fail.max():
+            for j in used[1:]:
+                r, p = stats.pointbiserialr(fail, A[:, j])
+                rows.append({"parameter": columns[j - 1], "correlation": float(r),
+                             "p_value": float(p)})
+        out.append(rows)
+        fails.append(fail)
+    if any(out):
+        for dst, src in enumerate(used):  # the used columns to the front (src >= dst)
+            if dst != src:
+                A[:, dst] = A[:, src]
+        X = A[:, 1:len(used)]
         mean, sd = X.mean(axis=0), X.std(axis=0)
-        X -= mean  # in place: the same numbers as (X - mean) / sd, one copy of X fewer
+        X -= mean  # in place: the same numbers as (X - mean) / sd
         X /= sd
-        coef = _logistic(X, fail)
-        for row, b in zip(rows, coef):
-            row["logit_coef_per_sd"] = float(b)
-    rows.sort(key=lambda r: -abs(r["correlation"]))
-    return rows
-
+        for rows, fail in zip(out, fails):
+            if rows:
+                for row, b in zip(rows, _logistic(A[:, :len(used)], fail)):
+                    row["logit_coef_per_sd"] = float(b)
+    for rows in out:
+        rows.sort(key=lambda r: -abs(r["correlation"]))
+    return out
 
 
 #: Columns of the rate rule in :func:`classify`.
@@ -154,7 +168,7 @@ class _Columns:
 def analyse(df, campaign: Campaign) -> dict:
     """The campaign summary (JSON-ready) from its results table (rows by run, then
     controller)."""
-    return _summary(campaign, [df])
+    return _summary(campaign, [df], len(df))
 
 
 def analyse_stored(out, campaign: Campaign, merged=None) -> dict:
@@ -170,26 +184,56 @@ def analyse_stored(out, campaign: Campaign, merged=None) -> dict:
     cols = analysis_columns(part_schema(out))
     if not cols:
         return _summary(campaign, [])
-    tables = iter_parts(out, cols) if merged is None else _batches(Path(merged), cols)
-    return _summary(campaign, (t.to_pandas() for t in tables))
+    if merged is None:
+        return _summary(campaign, (t.to_pandas() for t in iter_parts(out, cols)))
+    import pyarrow.parquet as pq
+
+    rows = pq.read_metadata(merged).num_rows
+    return _summary(campaign, (t.to_pandas() for t in _batches(Path(merged), cols)), rows)
+
+
+class _Rows:
+    """A growing array of rows: one allocation, doubled when full.  Given the table's row
+    count as ``capacity`` it never grows, and the capacity a controller does not fill
+    is never touched (no resident memory)."""
+
+    def __init__(self, tail: tuple = (), dtype=float, capacity: int = 0):
+        self.a = np.empty((max(int(capacity), 64), *tail), dtype)
+        self.n = 0
+
+    def take(self, m: int) -> np.ndarray:
+        """The next ``m`` rows, to be filled by the caller."""
+        end = self.n + m
+        if end > len(self.a):
+            a = np.empty((max(end, 2 * len(self.a)), *self.a.shape[1:]), self.a.dtype)
+            a[:self.n] = self.a[:self.n]
+            self.a = a
+        block, self.n = self.a[self.n:end], end
+        return block
+
+    def view(self) -> np.ndarray:
+        return self.a[:self.n]
 
 
 class _Tally:
     """One controller's share of the summary, fed a row group at a time (its rows sorted
-    by run).  Kept of every run: its number, success, distribution metrics and drawn
-    quantities as compact arrays (what the quantiles, the McNemar pairs and the logistic
-    regression need, exactly); of the rest only counts, the first error runs and the
-    candidates for the worst runs."""
+    by run).  Kept of every run, in :class:`_Rows`: its number, success, distribution
+    metrics and drawn quantities (what the quantiles, the McNemar pairs and the logistic
+    regression need, exactly: about 50 B a run, and 160 B for the draws); of the rest only
+    counts, the first error runs and the candidates for the worst runs.  ``capacity``: the
+    rows expected (of every controller: an upper bound).  ``lead``: the first controller's
+    tally; while this one flies the same runs (every campaign) it keeps no draws of its
+    own, they are the lead's."""
 
-    def __init__(self, name: str, campaign: Campaign):
-        self.name, self.campaign = name, campaign
+    def __init__(self, name: str, campaign: Campaign, capacity: int = 0, lead=None):
+        self.name, self.campaign, self.capacity, self.lead = name, campaign, capacity, lead
         self.n = 0
         self.counts: dict = {}  # status -> rows, in order of first appearance
-        self.runs: list = []
-        self.success: list = []
+        self.runs = _Rows((), np.int64, capacity)
+        self.success = _Rows((), bool, capacity)
         self.metrics: dict = {}
         self.drawn: list | None = None
-        self.X: list = []
+        self.A: _Rows | None = None  # ones, then the drawn quantities (_sensitivity)
         self.error_runs: list = []  # every run this controller could not fly
         self.errors: list = []  # (run, reason) of the first 50 of them
         self.worst: list = []  # (sort key, record) of each group's worst runs
@@ -199,18 +243,27 @@ class _Tally:
         s = classify(g, crit).to_numpy()
         if self.drawn is None:
             self.drawn = _drawn_columns(g)
-            self.metrics = {m: [] for m in DISTRIBUTION_METRICS if m in g}
-        base = self.n
-        self.n += len(g)
+            self.metrics = {m: _Rows((), float, self.capacity) for m in DISTRIBUTION_METRICS if m in g}
+            if self.lead is None:
+                self.A = _Rows((1 + len(self.drawn),), float, self.capacity)
+        base, m = self.n, len(g)
+        self.n += m
         for a, b in g["status"].value_counts(sort=False).items():
             self.counts[str(a)] = self.counts.get(str(a), 0) + int(b)
-        run = g["run"].to_numpy(dtype="int64", copy=True)  # copies: a view keeps its block
-        self.runs.append(run)
-        self.success.append(s)
-        for m, parts in self.metrics.items():
-            parts.append(g[m].to_numpy(dtype=float, copy=True))
-        self.X.append(np.column_stack([g[c].to_numpy(dtype=float) for c in self.drawn])
-                      if self.drawn else np.empty((len(g), 0)))
+        run = self.runs.take(m)
+        run[:] = g["run"].to_numpy(dtype="int64")
+        self.success.take(m)[:] = s
+        for name, rows in self.metrics.items():
+            rows.take(m)[:] = g[name].to_numpy(dtype=float)
+        if self.lead is not None and not np.array_equal(run, self.lead.runs.view()[base:base + m]):
+            self.A = _Rows((1 + len(self.drawn),), float, self.capacity)  # its own from now
+            self.A.take(base)[:] = self.lead.A.view()[:base]
+            self.lead = None
+        if self.lead is None:
+            A = self.A.take(m)
+            A[:, 0] = 1.0
+            for j, c in enumerate(self.drawn, 1):
+                A[:, j] = g[c].to_numpy(dtype=float)
         status = g["status"].to_numpy()
         err = status == "error"
         self.error_runs.append(run[err])
@@ -238,22 +291,16 @@ class _Tally:
                 "drawn": {c: row[c] for c in self.drawn if not c.startswith("factor_")}}))
         self.worst = sorted(self.worst, key=lambda w: w[0])[:k_worst]
 
-    def summary(self) -> tuple[dict, list, list]:
-        """(the controller's entry, its sensitivity rows, its worst runs)."""
-        import pandas as pd
-
-        s = np.concatenate(self.success).astype(bool) if self.success else np.zeros(0, bool)
+    def summary(self, sens: list) -> tuple[dict, list, list]:
+        """(the controller's entry, its sensitivity rows ``sens``, its worst runs)."""
+        s = self.success.view()
         n, k = self.n, int(s.sum())
         lo, hi = wilson_interval(k, n)
         counts = sorted(self.counts.items(), key=lambda kv: -kv[1])  # stable: first seen first
         entry = {"n": n, "successes": k, "success_rate": k / n if n else math.nan,
                  "ci_low": lo, "ci_high": hi, "confidence": 0.95,
                  "status_counts": dict(counts),
-                 "metrics": {m: _stats(np.concatenate(v)) for m, v in self.metrics.items()}}
-        drawn = self.drawn or []
-        X = np.concatenate(self.X) if self.X else np.empty((0, len(drawn)))
-        self.X = []  # the chunks go as the whole is made
-        sens = sensitivity(pd.DataFrame(X, columns=drawn, copy=False), s, drawn)
+                 "metrics": {m: _stats(v.view()) for m, v in self.metrics.items()}}
         entry["error_runs"] = [int(r) for r in np.concatenate(self.error_runs)[:50]] \
             if self.error_runs else []
         # the replay command only for the runs that made the list
@@ -262,11 +309,10 @@ class _Tally:
         return entry, sens, worst
 
 
-def _summary(campaign: Campaign, frames) -> dict:
+def _summary(campaign: Campaign, frames, rows: int = 0) -> dict:
     """The summary from ``frames``: the results in row groups (DataFrames, rows by run then
-    controller, the groups in run order), read once."""
-    import pandas as pd
-
+    controller, the groups in run order), read once; ``rows``: their total, if known
+    (the per-run arrays are then allocated once)."""
     crit = campaign.criteria
     out: dict = {"name": campaign.name, "scenario": campaign.scenario, "runs": campaign.runs,
                  "runs_done": 0,
@@ -279,36 +325,45 @@ def _summary(campaign: Campaign, frames) -> dict:
     out["controllers"] = ctrl
     out["sensitivity"] = {}
     out["worst_runs"] = {}
-    tallies = {name: _Tally(name, campaign) for name in campaign.controllers}
-    runs = []
+    tallies: dict = {}
+    for name in campaign.controllers:
+        tallies[name] = _Tally(name, campaign, rows, next(iter(tallies.values()), None))
+    n_runs, last = 0, None
     for df in frames:
         if not len(df):
             continue
-        runs.append(df["run"].to_numpy())
+        u = np.unique(df["run"].to_numpy())  # the groups in run order: a run cut in two
+        n_runs += u.size - int(u[0] == last)  # by a group boundary is counted once
+        last = u[-1]
         names = df["controller"].to_numpy()
         for name, t in tallies.items():
             t.add(df[names == name])
-    if not runs:
+    if not n_runs:
         return out
-    out["runs_done"] = int(np.unique(np.concatenate(runs)).size)
+    out["runs_done"] = int(n_runs)
+    sens = {}
+    for t in tallies.values():  # each set of controllers that share their draws at once
+        if t.lead is None:
+            group = [u for u in tallies.values() if u is t or u.lead is t]
+            A = t.A.view() if t.A is not None else np.ones((0, 1))
+            sens.update(zip((u.name for u in group), _sensitivities(
+                A, t.drawn or [], [u.success.view() for u in group])))
+            t.A = None  # spent: reused in place
     for name, t in tallies.items():
-        ctrl[name], out["sensitivity"][name], out["worst_runs"][name] = t.summary()
-    # paired comparison (same draws)
-    paired = []
-    piv = pd.concat([pd.DataFrame({"run": np.concatenate(t.runs), "controller": name,
-                                   "_s": np.concatenate(t.success)})
-                     for name, t in tallies.items()], ignore_index=True) \
-        .pivot_table(index="run", columns="controller", values="_s", aggfunc="first")
-    names = [c for c in campaign.controllers if c in piv.columns]
+        ctrl[name], out["sensitivity"][name], out["worst_runs"][name] = t.summary(sens[name])
+    # paired comparison (same draws): the runs both controllers flew
     from scipy.stats import binomtest
 
+    paired = []
+    names = [c for c in campaign.controllers if tallies[c].n]
     for i, a in enumerate(names):
         for b in names[i + 1:]:
-            both = piv[[a, b]].dropna().astype(bool)
-            sa, sb = both[a].to_numpy(), both[b].to_numpy()
+            ta, tb = tallies[a], tallies[b]
+            _, ia, ib = np.intersect1d(ta.runs.view(), tb.runs.view(), return_indices=True)
+            sa, sb = ta.success.view()[ia], tb.success.view()[ib]
             only_a, only_b = int(np.sum(sa & ~sb)), int(np.sum(~sa & sb))
             disc = only_a + only_b
-            paired.append({"a": a, "b": b, "runs": int(len(both)), "both_succeed": int(np.sum(sa & sb)),
+            paired.append({"a": a, "b": b, "runs": int(ia.size), "both_succeed": int(np.sum(sa & sb)),
                            f"only_{a}": only_a, f"only_{b}": only_b,
                            "neither": int(np.sum(~sa & ~sb)),
                            "mcnemar_p": float(binomtest(min(only_a, only_b), disc, 0.5).pvalue)
