@@ -11,6 +11,30 @@ CRUISE_VELOCITY = 8000.0
 CRUISE_ALTITUDE = 80000.0
 
 
+def _xdist_workers(config) -> int:
+    """How many xdist workers this session starts (0 without xdist, or in a worker)."""
+    if hasattr(config, "workerinput"):
+        return 0
+    try:
+        n = config.getoption("numprocesses")
+    except ValueError:  # no xdist
+        return 0
+    return n if isinstance(n, int) else 0
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_sessionstart(session):
+    """Before the xdist workers start: every controller's closed loop into the kernel cache,
+    the loops compiled in parallel, once (on a cold cache each worker would compile each
+    loop its tests fly, side by side).  A few seconds when the cache is warm."""
+    n = _xdist_workers(session.config)
+    if n >= 2:
+        from hyperftc.controllers.registry import available
+        from hyperftc.simulation.batch import warm_loops
+
+        warm_loops(available(), n)
+
+
 @pytest.fixture(scope="session")
 def vehicle() -> Vehicle:
     """The paper's vehicle (packaged Table 2 data)."""

@@ -18,7 +18,8 @@ from pathlib import Path
 from hyperftc.errors import ConfigError
 from hyperftc.experiments.store import RunStore
 from hyperftc.experiments.sweep import Criteria, run_sweep, save_sweep
-from hyperftc.simulation.batch import Case, build
+from hyperftc.simulation.batch import Case, build, default_workers, warm_loops
+from hyperftc.simulation.executor import shared_workers
 
 #: The paper's fault cases (Sec. 4.1: loss 0.45 in level flight; Sec. 4.2: 0.35 in the manoeuvre).
 PAPER_LOSS = {"cruise": 0.45, "maneuver": 0.35}
@@ -81,8 +82,6 @@ def reproduce(out: str | Path = "results/paper", losses: str = "0:1:0.05", onset
     margins and the benchmark tables (:mod:`hyperftc.experiments.realistic`)."""
     from hyperftc.experiments.sweep import case_conditions
 
-    from hyperftc.reports import figures as fig
-
     t_start = time.perf_counter()
     out = Path(out)
     try:
@@ -92,6 +91,35 @@ def reproduce(out: str | Path = "results/paper", losses: str = "0:1:0.05", onset
         raise ConfigError(f"cannot create output folder {out}: {exc.strerror}") from None
     study = Study(out, losses, onset, duration, workers, criteria, progress,
                   case_conditions(conditions))
+    with_real = realistic and study.conditions is None
+    n = default_workers() if workers is None else int(workers)
+    with shared_workers(n):  # one pool for the whole study
+        if progress and n > 1:
+            print("loading the controllers' compiled loops (compiling them, 1-2 min, on the "
+                  "first run on this machine)", flush=True)
+        warm_loops(_controllers(with_real), n)  # on a cold cache: each loop compiled once
+        return _study(study, with_real, t_start)
+
+
+def _controllers(with_real: bool) -> list[str]:
+    """Every controller the study flies."""
+    names = ["pid", "l1-paper"]
+    if with_real:
+        from hyperftc.experiments import realistic as R
+        from hyperftc.experiments.compare import DEFAULT_CONTROLLERS
+
+        st = R.RealisticSettings()
+        names += [*st.margin_controllers, *st.delay_controllers, *DEFAULT_CONTROLLERS]
+    return list(dict.fromkeys(names))
+
+
+def _study(study: Study, with_real: bool, t_start: float) -> dict:
+    """The body of :func:`reproduce`."""
+    from hyperftc.reports import figures as fig
+
+    out, losses, onset, duration, workers, criteria, progress = (
+        study.out, study.losses, study.onset, study.duration, study.workers, study.criteria,
+        study.progress)
     say = print if progress else (lambda *a, **k: None)
 
     # --- single runs (Figs. 3-13)
@@ -166,7 +194,7 @@ def reproduce(out: str | Path = "results/paper", losses: str = "0:1:0.05", onset
 
     claims = _claims(runs, sweeps, study)
     real = None
-    if realistic and study.conditions is None:  # the study where the vehicle will fly
+    if with_real:  # the study where the vehicle will fly
         from hyperftc.experiments import realistic as R
 
         real = R.realistic_study(workers, store, progress, say, criteria=criteria)

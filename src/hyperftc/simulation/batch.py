@@ -236,3 +236,33 @@ def run_stored(cases, store=None, workers: int | None = None, progress: bool | s
     if todo:
         run_cases([cases[i] for i in todo], workers=workers, on_result=keep, progress=progress)
     return rows, len(cases) - len(todo)
+
+
+#: Length of the short run that makes a process compile (or load) a controller's loop.
+WARM_DURATION = 0.05
+
+
+def warm_loops(controllers: Iterable[str], workers: int | None = None) -> list[str]:
+    """Put the compiled closed loop of each of ``controllers`` in the on-disk kernel cache,
+    one short run per controller class (names and configurations of one class share a
+    loop), the classes spread over ``workers`` processes at once.
+
+    A loop takes 20-35 s to compile.  On a cold cache every process that needs a loop
+    compiles it itself, so two workers flying the same controllers compile each loop
+    twice, side by side; warmed first, each loop is compiled once and the classes in
+    parallel, and every process then loads them in a fraction of a second.  Run inside
+    :func:`~hyperftc.simulation.executor.shared_workers` the warm-up uses the pool the
+    work will use (on a warm cache it then costs only those loads).  Nothing to do with
+    one worker.  Returns the controllers run, one per class."""
+    from hyperftc.controllers.registry import controller_class
+
+    workers = default_workers() if workers is None else int(workers)
+    one: dict = {}
+    for name in controllers:
+        one.setdefault(controller_class(name), name)
+    names = list(one.values())
+    if workers <= 1 or not names:
+        return []
+    run_cases([Case(scenario="cruise", controller=n, duration=WARM_DURATION) for n in names],
+              workers=min(workers, len(names)), chunk_size=1)
+    return names
