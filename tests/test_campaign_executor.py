@@ -123,3 +123,36 @@ def test_sigterm_becomes_terminated_inside_and_is_restored_outside():
             time.sleep(1.0)  # the handler runs at the next bytecode
     assert isinstance(exc.value, KeyboardInterrupt) and exc.value.signum == signal.SIGTERM
     assert signal.getsignal(signal.SIGTERM) == before
+
+
+def test_warm_loops_runs_one_short_case_per_controller_class_in_the_pool(monkeypatch):
+    """One run per loop (names and configurations of one class share it), on at most one
+    worker per class; nothing with one worker.  A campaign's pool warms its controllers."""
+    from hyperftc.simulation import batch
+
+    calls = []
+    monkeypatch.setattr(batch, "run_cases", lambda cases, workers, chunk_size: calls.append(
+        ([c.controller for c in cases], {c.duration for c in cases}, workers, chunk_size)))
+    names = batch.warm_loops(["pid", "pid-tuned", "l1-paper", "l1", "indi-tuned", "pid"], 8)
+    assert names == ["pid", "l1-paper", "indi-tuned"]
+    assert calls == [(names, {batch.WARM_DURATION}, 3, 1)]
+    assert batch.warm_loops(["pid", "l1"], 1) == [] and len(calls) == 1
+    with pytest.raises(Exception, match="unknown controller"):
+        batch.warm_loops(["nope"], 2)
+
+
+def test_campaign_pool_is_warmed_with_the_campaign_controllers(tmp_path, monkeypatch):
+    from hyperftc.experiments.campaign import Campaign, run_campaign, read_document, resolve_campaign_path
+    from hyperftc.simulation import batch
+
+    seen = []
+    real = batch.warm_loops
+    monkeypatch.setattr(batch, "warm_loops", lambda c, w: seen.append((list(c), w)) or real(c, w))
+    doc = read_document(resolve_campaign_path("quick"))
+    doc["fault"]["onset"] = {"dist": "uniform", "low": 0.2, "high": 0.6}  # into the 1 s runs
+    c = Campaign.from_dict(doc, source="quick", runs=4, duration=1.0)
+    res = run_campaign(c, tmp_path / "c", workers=2, chunk_size=1, report=False)
+    assert res.complete and seen == [(list(c.controllers), 2)]
+    one = run_campaign(c, tmp_path / "d", workers=2, chunk_size=4, report=False)  # one chunk
+    assert seen[1] == (list(c.controllers), 1)  # one worker: nothing to warm in parallel
+    assert one.results.equals(res.results)

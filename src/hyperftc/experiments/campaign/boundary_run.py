@@ -127,7 +127,7 @@ def run_boundary_campaign(campaign: Campaign, out: str | Path, *, workers: int |
     from hyperftc.experiments.campaign.execution import CampaignResult, _chunks, _progress_bar
     from hyperftc.experiments.campaign.storage import _Store, load_results, write_results
     from hyperftc.fileio import atomic_write_text, check_target, to_jsonable
-    from hyperftc.simulation.batch import default_workers
+    from hyperftc.simulation.batch import default_workers, warm_loops
     from hyperftc.simulation.executor import interrupt_on_sigterm, shared_workers, single_threaded_blas
 
     if client is not None or scheduler:
@@ -162,6 +162,8 @@ def run_boundary_campaign(campaign: Campaign, out: str | Path, *, workers: int |
 
         try:
             with interrupt_on_sigterm(), shared_workers(slots):
+                if chunks:
+                    warm_loops(campaign.controllers, slots)  # each loop compiled once
                 for ch in chunks:
                     if slots == 1:
                         with single_threaded_blas():  # the workers' numbers, to the last bit

@@ -25,7 +25,7 @@ from hyperftc.experiments.campaign.statistics import analyse_stored
 from hyperftc.experiments.campaign.storage import (_Store, load_results, read_manifest,
                                                    write_results)
 from hyperftc.simulation.executor import (WorkerError, interrupt_on_sigterm, run_pool,
-                                          single_threaded_blas)
+                                          shared_workers, single_threaded_blas)
 from hyperftc.fileio import atomic_write_text, check_target, to_jsonable
 
 
@@ -236,7 +236,7 @@ def run_campaign(campaign: "Campaign | str | Path | Mapping", out: str | Path, *
                         for ch in chunks:
                             finished(ch, _run_chunk(payload(ch)))
                 else:
-                    _execute_pool(slots, chunks, payload, finished)
+                    _execute_pool(slots, chunks, payload, finished, campaign.controllers)
         finally:
             bar.close()
         store.close()
@@ -305,12 +305,18 @@ def _connect(address: str):
 #: Thread-pool sizes of the numerical libraries, set to 1 in our worker processes (as Dask's
 
 
-def _execute_pool(workers: int, chunks, payload, finished) -> None:
+def _execute_pool(workers: int, chunks, payload, finished, controllers=()) -> None:
     """Chunks on local worker processes (:func:`~hyperftc.simulation.executor.run_pool`);
-    payloads are made as workers become free."""
+    payloads are made as workers become free.  The pool first loads (on a cold cache:
+    compiles, once and side by side) the loops of ``controllers``
+    (:func:`~hyperftc.simulation.batch.warm_loops`)."""
+    from hyperftc.simulation.batch import warm_loops
+
+    workers = min(workers, len(chunks))
     try:
-        run_pool(_run_chunk, ((ch, payload(ch)) for ch in chunks), min(workers, len(chunks)),
-                 finished)
+        with shared_workers(workers):
+            warm_loops(controllers, workers)
+            run_pool(_run_chunk, ((ch, payload(ch)) for ch in chunks), workers, finished)
     except WorkerError:
         raise CampaignError("a worker process died; the finished chunks are kept "
                             "(continue with --resume)") from None
