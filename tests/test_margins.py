@@ -147,6 +147,17 @@ def test_vehicle_delay_margins_nonlinear_and_linear(cruise_margins):
         assert tdm < 2 / 6.2
 
 
+def test_linear_margins_on_workers_equal_those_in_process(cruise_margins):
+    """The linearisations go to the worker pool, one combination a job: the same numbers,
+    to the bit, as computed in this process."""
+    lin = Settings(nonlinear=False, duration=FAST.duration)
+    two = margins("cruise", ["pid", "l1"], [0.0], settings=lin, workers=2)
+    for name in ("pid", "l1"):
+        e, ref = two.entry(name, "cruise", 0.0), cruise_margins.entry(name, "cruise", 0.0)
+        keys = [k for k in ref if k.startswith("linear")]
+        assert keys and json.dumps({k: e[k] for k in keys}) == json.dumps({k: ref[k] for k in keys})
+
+
 def test_common_delay_margin_against_the_exact_delayed_loop():
     """N samples of delay on both channels: stable below tau/dt, unstable above."""
     bl = broken_loop("pid", "cruise", (), 70.0)

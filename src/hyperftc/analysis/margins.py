@@ -300,8 +300,9 @@ def margins(scenarios: Sequence[str] | str = "cruise", controllers: Sequence = (
         done_runs = _nonlinear(combos, settings, criteria, cond_dict, entries, workers, progress,
                                evaluate_runs)
     if settings.linear:
-        for c, n_, s, n in combos:
-            entries[n_][s][loss_key(n)].update(_linear(c, s, n, settings, times[s]))
+        jobs = [(c, s, n, settings, times[s]) for c, _, s, n in combos]
+        for (_, n_, s, n), lin in zip(combos, _linear_all(jobs, workers)):
+            entries[n_][s][loss_key(n)].update(lin)
     return Margins(scen_names, names, losses, settings, criteria, cond_dict, done_runs, entries)
 
 
@@ -403,6 +404,29 @@ def _linear_times(scen, settings: Settings, criteria, linear_at) -> list[float]:
         if not (math.isfinite(t) and 0 <= t <= dur):
             raise ConfigError(f"linearisation time {t:g} s is outside the run (0 to {dur:g} s)")
     return [round(t / settings.dt) * settings.dt for t in times]
+
+
+def _linear_all(jobs: list, workers: int | None) -> list[dict]:
+    """:func:`_linear` of each job, on ``workers`` processes (one job each at a time; the
+    same numbers as in this process, whose BLAS is made single-threaded as the workers')."""
+    from hyperftc.simulation.batch import default_workers
+    from hyperftc.simulation.executor import run_pool, single_threaded_blas
+
+    workers = min(default_workers() if workers is None else int(workers), len(jobs))
+    if workers <= 1:
+        with single_threaded_blas():
+            return [_linear(*job) for job in jobs]
+    out: list = [None] * len(jobs)
+
+    def done(i, r):
+        out[i] = r
+
+    run_pool(_linear_job, enumerate(jobs), workers, done)
+    return out
+
+
+def _linear_job(job: tuple) -> dict:
+    return _linear(*job)
 
 
 def _linear(controller, scenario: str, loss: float, settings: Settings, times) -> dict:
