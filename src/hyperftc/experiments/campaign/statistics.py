@@ -193,9 +193,9 @@ def analyse_stored(out, campaign: Campaign, merged=None) -> dict:
 
 
 class _Rows:
-    """A growing array of rows: one allocation, doubled when full.  Given the table's row
-    count as ``capacity`` it never grows, and the capacity a controller does not fill
-    is never touched (no resident memory)."""
+    """A growing array of rows: one allocation, doubled when full.  Given its share of the
+    table's rows as ``capacity`` it never grows, and capacity left unfilled is never
+    touched (no resident memory)."""
 
     def __init__(self, tail: tuple = (), dtype=float, capacity: int = 0):
         self.a = np.empty((max(int(capacity), 64), *tail), dtype)
@@ -221,7 +221,7 @@ class _Tally:
     metrics and drawn quantities (what the quantiles, the McNemar pairs and the logistic
     regression need, exactly: about 50 B a run, and 160 B for the draws); of the rest only
     counts, the first error runs and the candidates for the worst runs.  ``capacity``: the
-    rows expected (of every controller: an upper bound).  ``lead``: the first controller's
+    rows expected (more grow the arrays).  ``lead``: the first controller's
     tally; while this one flies the same runs (every campaign) it keeps no draws of its
     own, they are the lead's."""
 
@@ -325,9 +325,10 @@ def _summary(campaign: Campaign, frames, rows: int = 0) -> dict:
     out["controllers"] = ctrl
     out["sensitivity"] = {}
     out["worst_runs"] = {}
+    share = -(-rows // max(1, len(campaign.controllers)))  # each controller flies every run
     tallies: dict = {}
     for name in campaign.controllers:
-        tallies[name] = _Tally(name, campaign, rows, next(iter(tallies.values()), None))
+        tallies[name] = _Tally(name, campaign, share, next(iter(tallies.values()), None))
     n_runs, last = 0, None
     for df in frames:
         if not len(df):
