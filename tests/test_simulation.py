@@ -335,7 +335,9 @@ def test_sim_options_defaults():
     assert (o.alpha_max_deg, o.h_error_max, o.V_error_max) == (20.0, 5000.0, 2000.0)
     assert (o.phi_rate_limit, o.elevator_rate_limit_dps, o.phi_time_constant,
             o.elevator_time_constant) == (0.0, 0.0, 0.0, 0.0)
-    np.testing.assert_allclose(o.bounds(), [math.radians(20.0), 5000.0, 2000.0])
+    pr = Vehicle().params
+    np.testing.assert_allclose(o.bounds(), [math.radians(20.0), 5000.0, 2000.0, 0.5 * pr.V_min,
+                                            1.5 * pr.V_max, pr.h_min - 20000.0, pr.h_max + 20000.0])
 
 
 def test_netcdf_round_trip(short_run, tmp_path):

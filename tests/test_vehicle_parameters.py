@@ -118,12 +118,14 @@ def test_P_indexes_pack_in_field_order(params):
     packed = params.pack()
     assert packed.dtype == np.float64 and packed.shape == (N_PARAMS,)
     names = list(VehicleParameters.names())
-    assert [m.name for m in P] == names + list(DERIVED) + list(THRUST_FORM)
+    assert [m.name for m in P] == names + list(DERIVED) + list(THRUST_FORM) + ["form"]
     for member in P:
         if member.name in THRUST_FORM:  # the thrust form's pair: qbar S scaling for the paper
             assert packed[member] == THRUST_MODELS[params.thrust_model][
                 THRUST_FORM.index(member.name)]
             assert params.thrust_model == "dynamic_pressure"
+        elif member.name == "form":  # the vehicle form the model terms dispatch on
+            assert packed[member] == 0.0 and int(member) == N_PARAMS - 1
         elif member.name in DERIVED:  # the reciprocal of its base parameter
             assert packed[member] * getattr(params, DERIVED[member.name]) == pytest.approx(1.0,
                                                                                           rel=1e-15)

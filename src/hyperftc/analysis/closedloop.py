@@ -42,7 +42,7 @@ def closed_loop_poles(controller="pid", velocity: float = 8000.0, altitude: floa
     refs[:, 0] = velocity
     refs[:, 2] = altitude
     act = actuator_table(vehicle.params.phi_limits, (-10.0, 10.0), dt)  # no saturation
-    bounds = np.array([10.0, 1e12, 1e12])
+    bounds = loop.free_bounds(vehicle.params)
     faults = np.zeros((0, 5))
     noise = np.zeros((0, N_STATES))
     nx, ns = N_STATES, cs0.size

@@ -431,6 +431,9 @@ def broken_loop(controller="pid", scenario="cruise", faults=(), t_op: float = 0.
         raise ConfigError("the linear margins do not model a sensor lag "
                           f"(sensors.time_constant = {cond.sensors.time_constant:g} s)")
     vehicle = Vehicle() if vehicle is None else vehicle
+    if not isinstance(vehicle, Vehicle):
+        raise ConfigError(f"the linear margins are built on the flexible vehicle's layout; "
+                          f"the {type(vehicle).__name__} vehicle has its own (use the nonlinear margins)")
     scen = get_scenario(scenario, vehicle)
     nominal = cond.controller_model(vehicle if nominal is None else nominal)
     k = check_time(t_op, dt) if t_op > 0 else 0
@@ -446,7 +449,7 @@ def broken_loop(controller="pid", scenario="cruise", faults=(), t_op: float = 0.
     side = ActuatorSide(act, cond.delay_steps(h), int(n_sub))
     sens = cond.sensor_table(dt, tr.state)
     f_all = pack_faults(faults)
-    bounds = np.array([10.0, 1e12, 1e12])
+    bounds = loop.free_bounds(vehicle.params)
     noise = np.zeros((0, N_STATES))
     tmp = np.empty(N_STATES)
     x = tr.state.copy()

@@ -168,6 +168,11 @@ def margins(scenarios: Sequence[str] | str = "cruise", controllers: Sequence = (
     settings = Settings() if settings is None else settings
     criteria = Criteria() if criteria is None else criteria
     base = study_base(base, vehicle)
+    if settings.linear and not _linearisable(base):
+        if log is not None:
+            log("margins: no linear margins for this vehicle (the sampled loop's linearisation "
+                "is built on the flexible vehicle's layout); nonlinear margins only")
+        settings = dataclasses.replace(settings, linear=False)
     scen_names = [scenarios] if isinstance(scenarios, str) else list(scenarios)
     if not scen_names:
         raise ConfigError("no scenario given")
@@ -220,6 +225,14 @@ def margins(scenarios: Sequence[str] | str = "cruise", controllers: Sequence = (
 
     return Margins(scen_names, names, losses, settings, criteria, cond_dict, done_runs, entries,
                    vehicle_record(base))
+
+
+def _linearisable(base) -> bool:
+    """Whether the linear margins can be taken on ``base``'s vehicle (the flexible one)."""
+    from hyperftc.simulation.batch import build_vehicles
+    from hyperftc.vehicle.model import Vehicle
+
+    return isinstance(build_vehicles(base)[0], Vehicle)
 
 
 def _conditions_dict(conditions) -> dict:

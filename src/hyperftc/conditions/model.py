@@ -379,12 +379,13 @@ class Conditions:
             out[c] = int(round(n))
         return out
 
-    def sensor_table(self, dt: float, hold_state) -> np.ndarray:
-        """The loop's sensor table; unmeasured states are held at ``hold_state`` (the trim)."""
+    def sensor_table(self, dt: float, hold_state, names=STATE_NAMES) -> np.ndarray:
+        """The loop's sensor table for the flight states ``names`` (default the flexible
+        vehicle's); unmeasured states are held at ``hold_state`` (the trim)."""
         from hyperftc.faults.sensors import sensor_table
 
-        bias = np.array([self.sensors.bias.get(n, 0.0) for n in STATE_NAMES])
-        measured = [self.sensors.elastic_measured or n not in ELASTIC_STATES for n in STATE_NAMES]
+        bias = np.array([self.sensors.bias.get(n, 0.0) for n in names])
+        measured = [self.sensors.elastic_measured or n not in ELASTIC_STATES for n in names]
         return sensor_table(bias, self.sensors.time_constant, dt, measured, np.asarray(hold_state, float))
 
     def noise_sigmas(self) -> dict[str, float]:

@@ -157,7 +157,8 @@ class Controller:
                       alpha_max=math.radians(g.alpha_max_deg),
                       phi_limits=nominal.params.phi_limits,
                       de_limits=nominal.params.delta_e_limits,
-                      w_theta=g.w_theta, w_q=g.w_q, zeta_f=g.zeta_f, w_eta=g.w_eta)
+                      w_theta=g.w_theta, w_q=g.w_q, zeta_f=g.zeta_f, w_eta=g.w_eta,
+                      elastic=getattr(nominal, "elastic", True))
         init_guidance(cs, x0)
         self._pack(cp, cs, nominal, x0, u0, dt, faults)
         return cp, cs

@@ -18,7 +18,7 @@ from hyperftc.controllers.blocks import LOWPASS2_NCOEF, lowpass2_coeffs, lowpass
 from hyperftc.controllers.layout import GL, GS, G
 from hyperftc.numerics import kernel
 from hyperftc.scenarios.references import R
-from hyperftc.vehicle.parameters import X
+from hyperftc.vehicle.parameters import N_STATES, X
 
 # the command filters read these entries as contiguous slices (lowpass2_step)
 assert G.th_g2 == G.th_f11 + LOWPASS2_NCOEF - 1 and G.q_g2 == G.q_f11 + LOWPASS2_NCOEF - 1
@@ -26,7 +26,7 @@ assert GS.th_yd == GS.th_y + 1 and GS.q_yd == GS.q_y + 1
 
 
 def pack_guidance(cp: np.ndarray, *, dt, K_h, K_gamma, K_theta, gamma_max, alpha_max,
-                  phi_limits, de_limits, w_theta, w_q, zeta_f, w_eta) -> None:
+                  phi_limits, de_limits, w_theta, w_q, zeta_f, w_eta, elastic=True) -> None:
     cp[G.dt] = dt
     cp[G.K_h] = K_h
     cp[G.K_gamma] = K_gamma
@@ -38,6 +38,7 @@ def pack_guidance(cp: np.ndarray, *, dt, K_h, K_gamma, K_theta, gamma_max, alpha
     cp[G.th_f11:G.th_f11 + LOWPASS2_NCOEF] = lowpass2_coeffs(w_theta, zeta_f, dt)
     cp[G.q_f11:G.q_f11 + LOWPASS2_NCOEF] = lowpass2_coeffs(w_q, zeta_f, dt)
     cp[G.eta_a] = math.exp(-w_eta * dt) if w_eta > 0 else 1.0
+    cp[G.elastic] = 1.0 if elastic else 0.0
 
 
 def init_guidance(cs: np.ndarray, x0: np.ndarray) -> None:
@@ -45,26 +46,32 @@ def init_guidance(cs: np.ndarray, x0: np.ndarray) -> None:
     cs[GS.th_yd] = 0.0
     cs[GS.q_y] = x0[X.Q]
     cs[GS.q_yd] = 0.0
-    cs[GS.eta1] = x0[X.eta1]
-    cs[GS.eta2] = x0[X.eta2]
-    cs[GS.eta3] = x0[X.eta3]
+    if len(x0) == N_STATES:  # the flexible layout: the elastic filter starts at trim
+        cs[GS.eta1] = x0[X.eta1]
+        cs[GS.eta2] = x0[X.eta2]
+        cs[GS.eta3] = x0[X.eta3]
 
 
 @kernel(inline=True, refcount=True)  # returns a view: needs numba's runtime
 def model_state(cp, cs, x):
-    """The state as the control-oriented model uses it (a view into ``cs``).
+    """The flight state as the control-oriented model uses it (a view into ``cs``, as
+    long as ``x``).
 
-    Rigid states as measured; elastic deflections low-pass filtered (bandwidth
-    ``w_eta``, far below the 21-109 rad/s modes) and their rates zero, so that no
-    control law feeds the structural modes back at their own frequencies.
+    Rigid states as measured; on a vehicle with elastic states (``G.elastic``) the
+    deflections low-pass filtered (bandwidth ``w_eta``, far below the 21-109 rad/s modes)
+    and their rates zero, so that no control law feeds the structural modes back at their
+    own frequencies.
     """
+    n = x.shape[0]
+    xm = cs[GS.xm:GS.xm + n]
+    for i in range(n):
+        xm[i] = x[i]
+    if cp[G.elastic] == 0.0:
+        return xm
     a = cp[G.eta_a]
     cs[GS.eta1] = a * cs[GS.eta1] + (1.0 - a) * x[X.eta1]
     cs[GS.eta2] = a * cs[GS.eta2] + (1.0 - a) * x[X.eta2]
     cs[GS.eta3] = a * cs[GS.eta3] + (1.0 - a) * x[X.eta3]
-    xm = cs[GS.xm:GS.xm + 11]
-    for i in range(5):
-        xm[i] = x[i]
     xm[X.eta1] = cs[GS.eta1]
     xm[X.eta2] = cs[GS.eta2]
     xm[X.eta3] = cs[GS.eta3]

@@ -66,7 +66,7 @@ from hyperftc.controllers.registry import register, register_configuration
 from hyperftc.errors import ConfigError
 from hyperftc.numerics import kernel
 from hyperftc.scenarios.references import R
-from hyperftc.vehicle.dynamics import control_terms
+from hyperftc.vehicle.terms import control_terms
 from hyperftc.vehicle.parameters import X
 
 # parameter entries after the guidance header; then the options: position sync (0 end,

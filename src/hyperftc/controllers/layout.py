@@ -73,7 +73,8 @@ class G(enum.IntEnum):
     q_g1 = 20
     q_g2 = 21
     eta_a = 22  # pole of the first-order filter on measured eta (exp(-w dt)); 1 = frozen
-    END = 23
+    elastic = 23  # 1 when the model's vehicle has the elastic states (the flexible layout)
+    END = 24
 
 
 class GS(enum.IntEnum):
@@ -86,7 +87,7 @@ class GS(enum.IntEnum):
     eta1 = 4  # filtered elastic deflections used by the control-oriented model
     eta2 = 5
     eta3 = 6
-    xm = 7  # 11 entries: the state as the controller's model sees it
+    xm = 7  # 11 entries (room for the longest flight layout): the state as the model sees it
     END = 18
 
 

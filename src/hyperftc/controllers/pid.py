@@ -26,7 +26,7 @@ from hyperftc.controllers.layout import GL, GL_UNITS, GS, G, declare, entries
 from hyperftc.controllers.registry import register, register_configuration
 from hyperftc.numerics import kernel
 from hyperftc.scenarios.references import R
-from hyperftc.vehicle.dynamics import control_terms
+from hyperftc.vehicle.terms import control_terms
 from hyperftc.vehicle.parameters import X
 
 #: parameters after the guidance header: the gains, the derivative filter, the integral limits

@@ -121,7 +121,12 @@ def _monte_carlo(specs, conditions, settings, workers, base):
     crit = Criteria()
     hi = min(100.0, settings.mc_duration - crit.settle - 10.0)  # leave a judging window
     lo = min(30.0, 0.5 * hi)
-    aero = [n for n in VehicleParameters.names() if n.startswith(("CL_", "CD_", "CM_"))]
+    from hyperftc.simulation.batch import build_vehicles
+
+    # the aerodynamic coefficients of the vehicle flown (the paper's: its eq. (2) fits)
+    params = build_vehicles(base)[0].params
+    names = params.names() if isinstance(params, VehicleParameters) else tuple(params.as_dict())
+    aero = [n for n in names if n.startswith(("CL_", "CD_", "CM_"))]
     draws = []
     for _ in range(settings.mc_runs):
         scale = {n: float(1.0 + rng.uniform(-0.1, 0.1)) for n in aero}
@@ -155,7 +160,20 @@ def _tuning_info(name):
     return {k: t[k] for k in ("budget", "seed", "cost", "conditions", "evaluations") if k in t}
 
 
-def winner(rows: dict, scenario: str, cond_name: str, dynamic=None, ceiling=None) -> dict:
+def scenario_text(scenario: str, vehicle=None) -> str:
+    """``SCENARIO_TEXT`` of a scenario as ``vehicle`` (default the paper's) flies it: its
+    level-flight condition, or where its manoeuvre ends."""
+    from hyperftc.scenarios.references import get_scenario
+
+    scen = get_scenario(scenario, vehicle)
+    ref = scen(np.array([0.0, scen.default_duration]))
+    if scenario == "cruise":
+        return f"level flight ({ref[0, 0]:,.0f} ft/s, {ref[0, 2]:,.0f} ft)"
+    return f"the pitching manoeuvre (to {ref[-1, 0]:,.0f} ft/s, {ref[-1, 2]:,.0f} ft)"
+
+
+def winner(rows: dict, scenario: str, cond_name: str, dynamic=None, ceiling=None,
+           where: str | None = None) -> dict:
     """The scenario's winner (the ranking of :func:`_winner`) and its sentence: the leaders
     tied at the largest loss, the next, the ceilings, and how a tie was broken."""
     from hyperftc.reports.phrasing import names_text, ranking
@@ -163,7 +181,7 @@ def winner(rows: dict, scenario: str, cond_name: str, dynamic=None, ceiling=None
     best = _winner(rows, scenario)[0][0]
     r = ranking({n: row["max_tolerated_loss"][scenario] for n, row in rows.items()},
                 "tolerates the largest loss", "tie for the largest loss", nobody="tolerates a loss")
-    text = f"In {SCENARIO_TEXT[scenario]} under {cond_name} conditions, {r['head']} ({r['values']}"
+    text = f"In {where or SCENARIO_TEXT[scenario]} under {cond_name} conditions, {r['head']} ({r['values']}"
     if dynamic is not None:
         text += f"; dynamic ceiling {dynamic:.2f}"
     if ceiling is not None:
@@ -230,6 +248,7 @@ def _cond_name(conditions) -> str:
 
 def _compare(conditions, controllers, settings, workers, progress, log, store, base) -> dict:
     from hyperftc.experiments.sweep import run_sweep
+    from hyperftc.simulation.batch import build_vehicles
     from hyperftc.progress import work
     from hyperftc.simulation.batch import vehicle_record
 
@@ -297,7 +316,9 @@ def _compare(conditions, controllers, settings, workers, progress, log, store, b
         r["fraction_of_dynamic_ceiling"] = {
             s: (None if dynamic[s] is None or r["max_tolerated_loss"][s] is None or dynamic[s] <= 0
                 else round(r["max_tolerated_loss"][s] / dynamic[s], 4)) for s in SCENARIOS}
-    winners = {s: winner(rows, s, cond_name, dynamic[s], ceilings[s]) for s in SCENARIOS}
+    plant = build_vehicles(base)[0]
+    winners = {s: winner(rows, s, cond_name, dynamic[s], ceilings[s], scenario_text(s, plant))
+               for s in SCENARIOS}
     return {"conditions": cond_name, **record, "settings": dataclasses.asdict(settings),
             "ceilings": ceilings, "dynamic_ceilings": dynamic, "controllers": rows,
             "winner": winners}

@@ -26,10 +26,12 @@ SN_COLS = 4
 
 
 def sensor_table(bias=None, lag_time_constant: float = 0.0, dt: float = 0.01, measured=None,
-                 hold=None) -> np.ndarray:
+                 hold=None, n_states: int | None = None) -> np.ndarray:
     """Pack per-state biases, the sensor lag (s; 0 = none) at sample time ``dt``, which
-    states are measured (booleans; default all) and the hold values of unmeasured ones."""
-    s = np.zeros((N_STATES, SN_COLS))
+    states are measured (booleans; default all) and the hold values of unmeasured ones,
+    for ``n_states`` states (default: as many as ``bias`` has, else the flexible vehicle's)."""
+    n = n_states if n_states is not None else (len(bias) if bias is not None else N_STATES)
+    s = np.zeros((n, SN_COLS))
     s[:, SN_MEASURED] = 1.0
     if bias is not None:
         s[:, SN_BIAS] = bias

@@ -242,6 +242,7 @@ def from_table(path: str | Path, name: str | None = None) -> Scenario:
 SCENARIOS: dict[str, Callable[[], Scenario]] = {"cruise": cruise, "maneuver": maneuver}
 _BUILT_IN: dict[str, Scenario] = {}
 _CRUISE: dict[tuple[float, float], Scenario] = {}
+_MANEUVER: dict[tuple, Scenario] = {}
 
 
 def get_scenario(spec: "str | Scenario", vehicle=None) -> Scenario:
@@ -249,13 +250,20 @@ def get_scenario(spec: "str | Scenario", vehicle=None) -> Scenario:
 
     With a ``vehicle`` (a :class:`~hyperftc.vehicle.Vehicle`), ``cruise`` is level flight
     at that vehicle's reference condition (its data file's ``[reference]`` table; the
-    paper's 8000 ft/s, 80,000 ft when the file has none).
+    paper's 8000 ft/s, 80,000 ft when the file has none); a vehicle with a
+    ``maneuver_profile`` (the winged cone) flies ``maneuver`` as the paper's climb and
+    acceleration between that profile's end points.
     """
     if isinstance(spec, Scenario):
         return spec
     key = str(spec).strip().lower()
     if key == "manoeuvre":
         key = "maneuver"
+    if key == "maneuver" and getattr(vehicle, "maneuver_profile", None) is not None:
+        prof = vehicle.maneuver_profile  # (V0, V_final, h0, h_final): the vehicle's own
+        if prof not in _MANEUVER:
+            _MANEUVER[prof] = maneuver(*prof)
+        return _MANEUVER[prof]
     if key == "cruise" and vehicle is not None:
         cond = (vehicle.params.cruise_velocity, vehicle.params.cruise_altitude)
         if cond != (8000.0, 80000.0):

@@ -28,7 +28,7 @@ from hyperftc.scenarios.references import R
 from hyperftc.simulation.streaming import accumulate, new_accumulator
 from hyperftc.trig import ANGLE_LIMIT
 from hyperftc.vehicle.dynamics import rk4_step
-from hyperftc.vehicle.parameters import N_STATES, P, X
+from hyperftc.vehicle.parameters import N_STATES, X
 
 #: Status codes returned by the loop.
 STATUS = {
@@ -43,30 +43,55 @@ STATUS = {
     8: ("diverged", "flight-path angle outside the model's domain (45 deg)"),
 }
 
-# divergence bounds layout
-B_ALPHA, B_H_ERR, B_V_ERR = range(3)
+# divergence bounds layout: alpha, tracking errors, the vehicle's velocity and altitude range
+B_ALPHA, B_H_ERR, B_V_ERR, B_V_LO, B_V_HI, B_H_LO, B_H_HI = range(7)
+
+def range_bounds(params) -> tuple[float, float, float, float]:
+    """The divergence bounds :data:`B_V_LO`..:data:`B_H_HI` of a vehicle's parameters: half
+    its lowest to 1.5 times its highest modelled speed, 20,000 ft beyond its altitude range."""
+    return 0.5 * params.V_min, 1.5 * params.V_max, params.h_min - 20000.0, params.h_max + 20000.0
+
+
+def free_bounds(params) -> np.ndarray:
+    """Bounds that stop a run only outside the model's range (linearisations, analyses)."""
+    return np.array([10.0, 1e12, 1e12, *range_bounds(params)])
+
 
 # control log columns
 C_PHI_CMD, C_PHI_POS, C_PHI_APP, C_DE_CMD, C_DE_POS, C_DE_APP = range(6)
 N_CTRL_LOG = 6
 
-# the output rows: state, controls (C_PHI_CMD...), per-channel effectiveness, controller log
+# the output rows: state (the vehicle's flight layout, ``n`` entries), controls
+# (C_PHI_CMD...), per-channel effectiveness, controller log; the offsets of a layout of
+# ``n`` states are :func:`offsets` (the constants are the flexible vehicle's, n = 11)
 O_X = 0
-O_U = O_X + N_STATES
-O_F = O_U + N_CTRL_LOG
-O_LOG = O_F + 2
-N_OUT = O_LOG + N_LOG
 
 
-def new_output(rows: int) -> np.ndarray:
-    """An output block for :func:`run_closed_loop` (its rows are written by the loop; a
-    block shorter than the run keeps the last rows' data in its last row)."""
-    return np.empty((rows, N_OUT))
+def row_offsets(n):
+    """``(O_U, O_F, O_LOG, N_OUT)`` of the output rows of a vehicle with ``n`` flight states."""
+    o_u = O_X + n
+    o_f = o_u + N_CTRL_LOG
+    o_log = o_f + 2
+    return o_u, o_f, o_log, o_log + N_LOG
 
 
-def split_output(out: np.ndarray):
+offsets = kernel(row_offsets, inline=True)  # the same, in the compiled loop
+O_U, O_F, O_LOG, N_OUT = row_offsets(N_STATES)
+
+
+def new_output(rows: int, n_states: int = N_STATES) -> np.ndarray:
+    """An output block for :func:`run_closed_loop` of a vehicle with ``n_states`` flight
+    states (its rows are written by the loop; a block shorter than the run keeps the last
+    rows' data in its last row)."""
+    return np.empty((rows, row_offsets(n_states)[3]))
+
+
+def split_output(out: np.ndarray, n_states: int = N_STATES):
     """Views ``(xs, us, fs, logs)`` of an output block: state, controls, effectiveness, log."""
-    return out[:, O_X:O_U], out[:, O_U:O_F], out[:, O_F:O_LOG], out[:, O_LOG:N_OUT]
+    o_u, o_f, o_log, n_out = row_offsets(n_states)
+    if out.shape[-1] != n_out:
+        raise ValueError(f"an output block of {n_states} states has {n_out} columns, not {out.shape[-1]}")
+    return out[:, O_X:o_u], out[:, o_u:o_f], out[:, o_f:o_log], out[:, o_log:n_out]
 
 
 @kernel(inline=True)
@@ -83,9 +108,9 @@ def check_state(x, ref, p, bounds):
         return 3
     if abs(x[X.V] - ref[R.V]) > bounds[B_V_ERR]:
         return 4
-    if x[X.V] < 0.5 * p[P.V_min] or x[X.V] > 1.5 * p[P.V_max]:
+    if x[X.V] < bounds[B_V_LO] or x[X.V] > bounds[B_V_HI]:
         return 5
-    if x[X.h] < p[P.h_min] - 20000.0 or x[X.h] > p[P.h_max] + 20000.0:
+    if x[X.h] < bounds[B_H_LO] or x[X.h] > bounds[B_H_HI]:
         return 6
     return 0
 
@@ -246,6 +271,11 @@ def run_closed_loop(step, x0, u0, p, pn, cp, cs, refs, faults, act, *, noise, dt
     registered controller whose kernel ``step`` is); see docs/simulation.md.
     """
     x = np.array(x0, dtype=np.float64)
+    if out.shape[-1] != row_offsets(x.shape[0])[3]:
+        raise ValueError(f"the output block has {out.shape[-1]} columns; a run of {x.shape[0]} "
+                         f"states needs {row_offsets(x.shape[0])[3]} (new_output)")
+    if len(bounds) != B_H_HI + 1:
+        raise ValueError(f"bounds has {len(bounds)} entries, not {B_H_HI + 1} (SimOptions.bounds)")
     u_meas = np.array(u0[:2], dtype=np.float64)  # actuators start at the initial (trim) position
     lengths = np.zeros(2, dtype=np.int64) if delay is None else np.asarray(delay, dtype=np.int64)
     buf = np.empty((2, max(1, int(lengths.max()))))
@@ -294,6 +324,8 @@ def _run_samples(plant, ctrl, actuators, sensing, run, output):
     out, acc, de_col = output.out, output.acc, output.de_col
     n_steps = refs.shape[0] - 1
     last = out.shape[0] - 1
+    n_x = x.shape[0]
+    o_u, o_f, o_log, n_out = offsets(n_x)
     keep_de = de_col.shape[0] > 0
     h = dt / n_sub
     status = 0
@@ -301,12 +333,12 @@ def _run_samples(plant, ctrl, actuators, sensing, run, output):
         t = k * dt
         ref = refs[k]
         row = out[min(k, last)]
-        for i in range(N_STATES):
+        for i in range(n_x):
             row[O_X + i] = x[i]
         status = check_state(x, ref, p, bounds)
         if status == 0:
             sense_state(k, t, x, noise, sens, sstate, faults, fstate, draws, xm, smode)  # type: ignore[name-defined]  # noqa: F821 - an element kernel, bound per loop
-            log = row[O_LOG:N_OUT]
+            log = row[o_log:n_out]
             for j in range(N_LOG):
                 log[j] = 0.0  # columns a controller does not use stay 0
             controller_step(cp, cs, pn, t, xm, ref, u_meas, u_cmd, log)  # type: ignore[name-defined]  # noqa: F821 - bound per controller
@@ -315,7 +347,7 @@ def _run_samples(plant, ctrl, actuators, sensing, run, output):
         if status != 0:
             # no controls at this row: NaN from the controls on (and the log too when the
             # state itself failed: the controller was not sampled); one accumulate for both
-            for j in range(O_U, O_LOG if status == 7 else N_OUT):
+            for j in range(o_u, o_log if status == 7 else n_out):
                 row[j] = np.nan
             accumulate(acc, t, x, ref, np.nan, np.nan, np.nan)
             if keep_de:
@@ -328,14 +360,14 @@ def _run_samples(plant, ctrl, actuators, sensing, run, output):
                 u_in = u_del
             actuate_inputs(t + s * h, u_in, faults, fstate, act, act_state, u_pos, u_app, u_eff)  # type: ignore[name-defined]  # noqa: F821 - an element kernel, bound per loop
             if s == 0:
-                row[O_U + C_PHI_CMD] = u_cmd[0]
-                row[O_U + C_PHI_POS] = u_pos[0]
-                row[O_U + C_PHI_APP] = u_app[0]
-                row[O_U + C_DE_CMD] = u_cmd[1]
-                row[O_U + C_DE_POS] = u_pos[1]
-                row[O_U + C_DE_APP] = u_app[1]
-                row[O_F] = u_eff[0]
-                row[O_F + 1] = u_eff[1]
+                row[o_u + C_PHI_CMD] = u_cmd[0]
+                row[o_u + C_PHI_POS] = u_pos[0]
+                row[o_u + C_PHI_APP] = u_app[0]
+                row[o_u + C_DE_CMD] = u_cmd[1]
+                row[o_u + C_DE_POS] = u_pos[1]
+                row[o_u + C_DE_APP] = u_app[1]
+                row[o_f] = u_eff[0]
+                row[o_f + 1] = u_eff[1]
                 accumulate(acc, t, x, ref, u_pos[0], u_pos[1], u_cmd[1])
                 if keep_de:
                     de_col[k] = u_pos[1]

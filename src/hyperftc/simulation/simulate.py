@@ -51,8 +51,17 @@ class SimOptions:
             raise ConfigError(f"alpha_max_deg must be at most 45 (the model's angle domain), "
                               f"got {self.alpha_max_deg:g}")
 
-    def bounds(self) -> np.ndarray:
-        return np.array([math.radians(self.alpha_max_deg), self.h_error_max, self.V_error_max])
+    def bounds(self, params=None) -> np.ndarray:
+        """The loop's divergence bounds (:data:`~hyperftc.simulation.loop.B_ALPHA`...): these
+        options' and the velocity and altitude range of the vehicle's ``params`` (default
+        the paper's): half the lowest to 1.5 times the highest modelled speed, 20,000 ft
+        beyond the altitude range."""
+        if params is None:
+            from hyperftc.vehicle.parameters import VehicleParameters
+
+            params = VehicleParameters.paper()
+        return np.array([math.radians(self.alpha_max_deg), self.h_error_max, self.V_error_max,
+                         *loop.range_bounds(params)])
 
     def apply_to(self, conditions):
         """``conditions`` with this object's nonzero actuator fields set (the one home of
@@ -190,16 +199,46 @@ def _checked(scenario, controller, faults, duration, dt, vehicle, options, seed,
     duration = scen.default_duration if duration is None else duration
     n = check_time(duration, dt)
     check_seed(seed)
-    limit, why = max_plant_step(vehicle.params)
+    own_limit = getattr(vehicle, "plant_step_limit", None)
+    limit, why = own_limit() if own_limit is not None else max_plant_step(vehicle.params)
     if dt / options.n_sub > limit:
         raise ConfigError(f"plant step dt/n_sub = {dt / options.n_sub:g} s exceeds {limit:.4g} s "
                           f"({why}); raise n_sub or lower dt")
     ctrl = get_controller(controller, scen.name)
+    _check_flies(ctrl, vehicle, controller)
     faults = parse_faults(faults)
+    names = vehicle.flight_names
+    for f in faults:
+        if f.is_sensor and f.channel not in names:
+            raise ConfigError(f"fault {f.spec()}: the {_vehicle_name(vehicle)} vehicle has no state "
+                              f"{f.channel!r} (its states: {', '.join(names)})")
     fault_arr = pack_faults(faults, duration, vehicle.params)
     cond.delay_steps(dt / options.n_sub)
     cond.actuators.limits(vehicle.params)
     return vehicle, scen, options, cond, duration, n, ctrl, faults, fault_arr
+
+
+def _vehicle_name(vehicle) -> str:
+    return describe(vehicle.params)[0]
+
+
+def _check_flies(ctrl, vehicle, spec) -> None:
+    """A controller that needs what the vehicle lacks (``requires``: e.g. ``"elastic"``)
+    says so in one line; so does a vehicle whose flight layout does not start with the
+    flight header every controller reads (V, h, gamma, theta, Q)."""
+    names = tuple(vehicle.flight_names)
+    if names[:len(FLIGHT_HEADER)] != FLIGHT_HEADER:
+        raise ConfigError(f"the {_vehicle_name(vehicle)} vehicle's flight layout must start with "
+                          f"{', '.join(FLIGHT_HEADER)} (it is {', '.join(names)})")
+    for feature in getattr(ctrl, "requires", ()):
+        if not getattr(vehicle, feature, False):
+            raise ConfigError(f"controller {_label(spec, ctrl)!r} needs a vehicle with {feature} states; "
+                              f"the {_vehicle_name(vehicle)} vehicle has none")
+
+
+#: The states every vehicle's flight layout starts with, in this order: what the sensors
+#: measure and every controller reads (the flexible vehicle's first five).
+FLIGHT_HEADER = ("V", "h", "gamma", "theta", "Q")
 
 
 def check_run(scenario="cruise", controller: Any = "pid", faults=(), duration=None, dt=0.01, *,
@@ -213,12 +252,10 @@ def check_run(scenario="cruise", controller: Any = "pid", faults=(), duration=No
         scenario, controller, faults, duration, dt, vehicle, options, seed, conditions)
     check_settling_time(settling_time, duration)
     if noise:
-        from hyperftc.vehicle.parameters import STATE_NAMES
-
         if not isinstance(noise, Mapping):
             raise ConfigError("noise must be a mapping STATE -> sigma")
         for k, v in noise.items():
-            if k not in STATE_NAMES:
+            if k not in vehicle.flight_names:
                 raise ConfigError(f"noise: unknown state {k!r}")
             if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) \
                     or not math.isfinite(v) or v < 0:
@@ -254,36 +291,38 @@ def run_arrays(scenario, controller, faults=(), duration=None, dt=0.01, *, vehic
     t = np.arange(n + 1 if history else 0) * dt  # the loop needs no time grid
     refs = scen.table(n, dt)
     V0, h0, g0 = scen.initial()
-    trim = vehicle.trim(V0, h0, g0)
+    trim = vehicle.flight_trim(V0, h0, g0)
     x0 = trim.state.copy()
+    names = vehicle.flight_names
     u0 = trim.control.copy()
     cp, cs = ctrl.build(nominal, x0, u0, dt, faults)
     pn = nominal.packed
     h = dt / options.n_sub
     act = cond.actuator_table(vehicle.params, h)
     delay = cond.delay_steps(h)
-    sensors = cond.sensor_table(dt, x0)
+    sensors = cond.sensor_table(dt, x0, names)
     sigmas = {**cond.noise_sigmas(), **(dict(noise) if noise else {})}
     rng = np.random.default_rng(cond.sensors.seed if seed is None else seed)
-    noise_arr = _noise(sigmas, n + 1, rng)
+    noise_arr = _noise(sigmas, n + 1, rng, names)
     draws = sensor_noise_draws(fault_arr, n + 1, rng)
     phi_lim, de_lim = cond.actuators.limits(nominal.params)
     limits = (*phi_lim, *de_lim)
     acc = new_accumulator(float(settling_time), limits,
                           rate_limit_dps=cond.elevator_rate_limit_dps, dt=float(dt))
-    out = loop.new_output(n + 1 if history else 1)  # every row up to n_rows is written by the loop
+    out = loop.new_output(n + 1 if history else 1, len(names))  # every row up to n_rows is written by the loop
+    kernels = {"plant": vehicle.plant, **(elements or {})} if vehicle.plant is not None else elements
     de_col = np.empty(0 if history else n + 1)
     t_loop = time.perf_counter()
     status, rows = loop.run_closed_loop(type(ctrl).step, x0, u0, vehicle.packed, pn, cp, cs, refs,
                                         fault_arr, act, noise=noise_arr, dt=float(dt),
-                                        n_sub=int(options.n_sub), bounds=options.bounds(), out=out,
+                                        n_sub=int(options.n_sub), bounds=options.bounds(vehicle.params), out=out,
                                         compiled=compiled, delay=delay, sensors=sensors,
                                         sensor_draws=draws, acc=acc, de_col=de_col,
-                                        label=_label(controller, ctrl), elements=elements)
+                                        label=_label(controller, ctrl), elements=kernels)
     t_loop = time.perf_counter() - t_loop
     rows = int(rows)
     keep = rows if history else 0
-    xs, us, fs, logs = loop.split_output(out)
+    xs, us, fs, logs = loop.split_output(out, len(names))
     return RawRun(t=t[:keep], xs=xs[:keep], us=us[:keep], fs=fs[:keep], logs=logs[:keep],
                   refs=refs[:keep], status_code=int(status), limits=limits, trim=trim,
                   controller=ctrl, faults=faults, scenario=scen, options=options,
@@ -311,20 +350,20 @@ def _label(spec, ctrl) -> str:
     return str(getattr(ctrl, "name", type(ctrl).__name__))
 
 
-def _noise(noise, rows, rng):
-    """White measurement noise, (rows, N_STATES), drawn from ``rng`` state by state in the
-    order of ``noise`` (empty when there is none)."""
+def _noise(noise, rows, rng, names=STATE_NAMES):
+    """White measurement noise, (rows, number of ``names``: the flight states), drawn from
+    ``rng`` state by state in the order of ``noise`` (empty when there is none)."""
     if not noise:
-        return np.zeros((0, N_STATES))
-    arr = np.zeros((rows, N_STATES))
+        return np.zeros((0, len(names)))
+    arr = np.zeros((rows, len(names)))
     for name, sigma in noise.items():
-        if name not in STATE_NAMES:
-            raise ConfigError(f"noise on unknown state {name!r}; states are {', '.join(STATE_NAMES)}")
+        if name not in names:
+            raise ConfigError(f"noise on unknown state {name!r}; states are {', '.join(names)}")
         if isinstance(sigma, bool) or not isinstance(sigma, (int, float, np.floating, np.integer)) \
                 or not (math.isfinite(sigma) and sigma >= 0) or math.copysign(1.0, sigma) < 0:
             raise ConfigError(f"noise standard deviation for {name} must be a number >= 0 "
                               f"(not negative, not -0), got {sigma!r}")
-        arr[:, STATE_NAMES.index(name)] = rng.normal(0.0, sigma, rows)
+        arr[:, names.index(name)] = rng.normal(0.0, sigma, rows)
     return arr
 
 
@@ -374,7 +413,7 @@ def to_dataset(raw: RawRun, noise=None, seed=None, settling_time=None, nominal_g
                          f"({float(raw.acc[M.t_settle])!r}, given to run_arrays)")
     t = raw.t
     data = {}
-    for i, name in enumerate(STATE_NAMES):
+    for i, name in enumerate(raw.vehicle.flight_names):
         data[name] = raw.xs[:, i]
     data["alpha"] = raw.xs[:, X.theta] - raw.xs[:, X.gamma]
     refs = raw.refs.copy()  # the scenario's table is shared, read-only: one copy, its columns
@@ -476,6 +515,8 @@ VARIABLE_ATTRS = {
     "V": ("ft/s", "velocity"), "h": ("ft", "altitude"),
     "gamma": ("rad", "flight-path angle"), "theta": ("rad", "pitch angle"),
     "Q": ("rad/s", "pitch rate"), "alpha": ("rad", "angle of attack"),
+    "beta": ("1", "engine throttle state (winged cone)"),
+    "beta_dot": ("1/s", "engine throttle state rate (winged cone)"),
     **{f"eta{i}": ("ft slug^0.5", f"elastic mode {i} generalised coordinate") for i in (1, 2, 3)},
     **{f"eta{i}_dot": ("ft slug^0.5/s", f"elastic mode {i} generalised coordinate rate")
        for i in (1, 2, 3)},

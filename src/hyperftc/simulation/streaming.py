@@ -18,7 +18,7 @@ import numpy as np
 
 from hyperftc.numerics import kernel
 from hyperftc.scenarios.references import R
-from hyperftc.vehicle.parameters import X
+from hyperftc.vehicle.parameters import N_STATES, X
 
 
 class M(enum.IntEnum):
@@ -146,9 +146,10 @@ def accumulate(acc, t, x, ref, phi, de, de_cmd=math.nan):
     _error(acc, M.n_h_a, eh)
     _max_abs(acc, M.max_gamma, x[X.gamma])
     _max_abs(acc, M.max_alpha, x[X.theta] - x[X.gamma])
-    _max_abs(acc, M.max_eta1, x[X.eta1])
-    _max_abs(acc, M.max_eta2, x[X.eta2])
-    _max_abs(acc, M.max_eta3, x[X.eta3])
+    if x.shape[0] == N_STATES:  # the flexible layout's elastic states (else they stay NaN)
+        _max_abs(acc, M.max_eta1, x[X.eta1])
+        _max_abs(acc, M.max_eta2, x[X.eta2])
+        _max_abs(acc, M.max_eta3, x[X.eta3])
     if math.isfinite(de):
         tol = acc[M.tol]
         if acc[M.n_u] == 0.0:

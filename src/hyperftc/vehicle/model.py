@@ -13,7 +13,7 @@ from hyperftc.errors import StateError
 from hyperftc.trig import ANGLE_LIMIT
 from hyperftc.vehicle import dynamics, linear
 from hyperftc.vehicle import trim as _trim
-from hyperftc.vehicle.parameters import N_CONTROLS, N_STATES, VehicleParameters, X
+from hyperftc.vehicle.parameters import N_CONTROLS, N_STATES, STATE_NAMES, VehicleParameters, X
 
 
 class Forces(NamedTuple):
@@ -95,6 +95,18 @@ class Vehicle:
                           check_limits=check_limits, acceleration=acceleration,
                           flight_path_rate=flight_path_rate)
 
+    # flying it: what the simulator's run path asks of every vehicle -------------------
+    #: the layout the simulator flies (this vehicle's own state) and its plant element
+    #: (None: the loop's default, :func:`~hyperftc.vehicle.dynamics.rk4_step`)
+    flight_names = STATE_NAMES
+    elastic = True
+    plant = None
+
+    def flight_trim(self, velocity: float, altitude: float,
+                    flight_path_angle: float = 0.0) -> _trim.TrimPoint:
+        """The trim the simulator starts from (:meth:`trim`)."""
+        return self.trim(velocity, altitude, flight_path_angle)
+
     def linearize(self, trim: _trim.TrimPoint, method: str = "complex") -> linear.LinearModel:
         A, B = linear.jacobians(self._packed, trim.state, trim.control, method=method)
         return linear.LinearModel(A, B, trim)
@@ -135,6 +147,13 @@ def vehicle_spec(spec) -> "str | dict | None":
 
     if spec is None or spec == "paper":
         return None
+    if _winged_cone_name(spec):
+        return WINGED_CONE
+    if type(spec).__name__ == "WingedCone":
+        if spec == _winged_cone():
+            return WINGED_CONE
+        raise ConfigError("a changed winged-cone vehicle is given by name with overrides "
+                          "(--vehicle winged-cone --set NAME=VALUE), not as an object")
     if isinstance(spec, Vehicle):
         spec = spec.params
     if isinstance(spec, VehicleParameters):
@@ -148,11 +167,11 @@ def vehicle_spec(spec) -> "str | dict | None":
         return vehicle_spec(VehicleParameters.from_toml(spec))
     if isinstance(spec, dict):
         return vehicle_spec(_from_table(spec))
-    raise ConfigError(f"a vehicle is a packaged name ({', '.join(PACKAGED)}), a parameter file "
+    raise ConfigError(f"a vehicle is a packaged name ({', '.join([*PACKAGED, WINGED_CONE])}), a parameter file "
                       f"or a parameter table, got {spec!r}")
 
 
-def parameter_table(params: VehicleParameters) -> dict:
+def parameter_table(params) -> dict:
     """Every parameter and model option of ``params`` as a plain dict (JSON-ready)."""
     d: dict[str, Any] = dict(params.as_dict())
     for k, v in params.options.items():
@@ -167,6 +186,8 @@ def _packaged_table(name: str) -> dict:
 
 def packaged_table(name: str) -> dict:
     """:func:`parameter_table` of the packaged vehicle ``name`` (a fresh copy of one read)."""
+    if name == WINGED_CONE:
+        return parameter_table(_winged_cone().params)
     return dict(_packaged_table(name))
 
 
@@ -178,11 +199,36 @@ def _from_table(table: dict) -> VehicleParameters:
     return VehicleParameters.from_mapping(values, source="vehicle table", options=options)
 
 
-def resolve_vehicle(spec) -> Vehicle:
-    """The :class:`Vehicle` of a spec (:func:`vehicle_spec`'s forms; packaged vehicles are
-    read once)."""
-    if isinstance(spec, Vehicle):
+#: The winged-cone vehicle's name in a run description (``winged-cone`` is accepted too);
+#: the vehicle itself is :class:`hyperftc.vehicle.winged_cone.WingedCone`.
+WINGED_CONE = "winged_cone"
+
+
+def _winged_cone_name(spec) -> bool:
+    return isinstance(spec, str) and spec.strip().lower().replace("-", "_") == WINGED_CONE
+
+
+@functools.lru_cache(maxsize=1)
+def _winged_cone():
+    from hyperftc.vehicle.winged_cone import WingedCone
+
+    return WingedCone()
+
+
+def vehicle_names() -> tuple[str, ...]:
+    """Every packaged vehicle's name."""
+    from hyperftc.vehicle.parameters import PACKAGED
+
+    return (*PACKAGED, WINGED_CONE)
+
+
+def resolve_vehicle(spec):
+    """The vehicle of a spec (:func:`vehicle_spec`'s forms; packaged vehicles are read once):
+    a :class:`Vehicle`, or the winged cone (:class:`~hyperftc.vehicle.winged_cone.WingedCone`)."""
+    if isinstance(spec, Vehicle) or type(spec).__name__ == "WingedCone":
         return spec
+    if _winged_cone_name(spec):
+        return _winged_cone()
     if spec is None or spec == "paper":
         return Vehicle()
     if isinstance(spec, str):
@@ -194,11 +240,15 @@ def resolve_vehicle(spec) -> Vehicle:
     return resolve_vehicle(vehicle_spec(spec))
 
 
-def describe(params: VehicleParameters) -> tuple[str, dict]:
+def describe(params) -> tuple[str, dict]:
     """``(name, overrides)``: the packaged vehicle nearest to ``params`` (fewest differing
     entries; the paper's on a tie) and the entries in which ``params`` differs from it, so
     that a run's configuration names what was flown (``"parker2007"``, no overrides)."""
     from hyperftc.vehicle.parameters import PACKAGED
+
+    if not isinstance(params, VehicleParameters):  # the winged cone's parameters
+        base = _winged_cone().params.as_dict()
+        return WINGED_CONE, {k: v for k, v in params.as_dict().items() if base.get(k) != v}
 
     if params == VehicleParameters.paper():
         return "paper", {}

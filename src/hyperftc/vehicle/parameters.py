@@ -250,6 +250,7 @@ class VehicleParameters:
         values = [getattr(self, n) for n in self.names()]
         values += [1.0 / getattr(self, base) for base in DERIVED.values()]
         values += list(THRUST_MODELS[self.thrust_model])
+        values.append(FORM_CODE)
         return np.array(values, dtype=np.float64)
 
     # --- derived quantities -----------------------------------------------------------
@@ -340,11 +341,16 @@ DERIVED = {"inv_m": "m", "inv_Iyy": "Iyy", "inv_hs": "hs"}
 #: Packed entries of the thrust form (:data:`THRUST_MODELS`), after the :data:`DERIVED` ones.
 THRUST_FORM = ("thrust_qS", "thrust_1")
 
+#: The packed array's last entry (``P.form``): the vehicle form the controllers' model terms
+#: dispatch on (:mod:`hyperftc.vehicle.terms`); this vehicle's is 0.
+FORM_CODE = 0.0
+
 #: Index of each parameter in the packed array (``p[P.CL_alpha]`` in kernels), followed
 #: by the :data:`DERIVED` entries and the :data:`THRUST_FORM` pair.  (Any to mypy, which
 #: cannot see members named at run time.)
 P: Any = cast(Any, enum.IntEnum("P", [(name, i) for i, name in
-                                      enumerate(VehicleParameters.names() + tuple(DERIVED) + THRUST_FORM)]))
+                                      enumerate(VehicleParameters.names() + tuple(DERIVED) + THRUST_FORM
+                                                + ("form",))]))
 N_PARAMS = len(P)
 
 

@@ -11,13 +11,16 @@ beta_dot 1/s.  Input ``u`` (:class:`U`): beta_c (-), delta_e rad.  ``p`` is the 
 parameter array (:class:`P`), from :meth:`WingedConeParameters.pack`.  The equations are
 written once, in the kernels below; :class:`WingedCone` calls them.  The layout and the
 parameters are in :mod:`hyperftc.vehicle.winged_cone_parameters`.  The vehicle is not
-wired into the simulator, the CLI or the controllers (its layout differs from the flexible
-vehicle's); :func:`load` is its name hook.
+flown by the simulator in its flight layout (:class:`FX`: the house's flight header V, h,
+gamma, theta, Q, then beta, beta_dot), and every controller's model terms reach
+:func:`flight_control_terms` through :mod:`hyperftc.vehicle.terms`; :func:`load` is its
+name hook.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from pathlib import Path
 from typing import NamedTuple
@@ -31,6 +34,8 @@ from hyperftc.trig import ANGLE_LIMIT, sincos
 from hyperftc.vehicle.winged_cone_parameters import (
     CONTROL_TERMS,
     FEATURES,
+    FLIGHT_NAMES,
+    FLIGHT_UNITS,
     INPUT_NAMES,
     INPUT_UNITS,
     N_INPUTS,
@@ -42,6 +47,7 @@ from hyperftc.vehicle.winged_cone_parameters import (
     TRIM_UNKNOWNS,
     P,
     U,
+    FX,
     WingedConeParameters,
     X,
 )
@@ -49,7 +55,8 @@ from hyperftc.vehicle.winged_cone_parameters import (
 __all__ = ["WingedCone", "WingedConeParameters", "WingedConeTrim", "WingedConeLinear", "Forces",
            "ControlTerms", "X", "U", "P", "STATE_NAMES", "INPUT_NAMES", "STATE_UNITS",
            "INPUT_UNITS", "TRIM_UNKNOWNS", "OUTPUT_NAMES", "FEATURES", "CONTROL_TERMS", "NAME",
-           "derivatives", "forces", "rk4_step", "control_terms", "load"]
+           "derivatives", "forces", "rk4_step", "control_terms", "load", "FX", "FLIGHT_NAMES",
+           "FlightTrim", "to_flight", "from_flight", "flight_control_terms"]
 
 # --- the equations, written once ------------------------------------------------------
 
@@ -78,21 +85,27 @@ def thrust_slope(beta, p):
 
 
 @kernel(inline=True)
-def forces_rho(x, de, p, rho):
-    """T, D, L (lbf) and M_yy (lbf ft) at elevator ``de`` and density ``rho``: Wang &
-    Stengel eqs. 25-29 with the coefficients of eqs. A8-A13 at Mach 15.  The thrust
-    follows the engine state beta, not the command."""
-    V = x[X.V]
-    alpha = x[X.alpha]
+def forces_s(V, alpha, q, beta, de, p, rho):
+    """T, D, L (lbf) and M_yy (lbf ft) at speed ``V``, angle of attack ``alpha``, pitch
+    rate ``q``, engine state ``beta``, elevator ``de`` and density ``rho``: Wang & Stengel
+    eqs. 25-29 with the coefficients of eqs. A8-A13 at Mach 15.  The thrust follows the
+    engine state beta, not the command.  (Scalars: both layouts, :class:`X` and the
+    flight layout :class:`FX`, call it.)"""
     a2 = alpha * alpha
     qS = 0.5 * rho * V * V * p[P.S]
     CL = p[P.CL_alpha] * alpha
     CD = p[P.CD_alpha2] * a2 + p[P.CD_alpha] * alpha + p[P.CD_0]
-    CT = thrust_coefficient(x[X.beta], p)
+    CT = thrust_coefficient(beta, p)
     CM_a = p[P.CM_alpha2] * a2 + p[P.CM_alpha] * alpha + p[P.CM_0]
-    CM_q = (0.5 * p[P.c_bar] / V) * x[X.q] * (p[P.CMq_alpha2] * a2 + p[P.CMq_alpha] * alpha + p[P.CMq_0])
+    CM_q = (0.5 * p[P.c_bar] / V) * q * (p[P.CMq_alpha2] * a2 + p[P.CMq_alpha] * alpha + p[P.CMq_0])
     CM_de = p[P.c_e] * (de - alpha)
     return qS * CT, qS * CD, qS * CL, qS * p[P.c_bar] * (CM_a + CM_q + CM_de)
+
+
+@kernel(inline=True)
+def forces_rho(x, de, p, rho):
+    """:func:`forces_s` at the state ``x`` (layout :class:`X`)."""
+    return forces_s(x[X.V], x[X.alpha], x[X.q], x[X.beta], de, p, rho)
 
 
 @kernel
@@ -102,19 +115,19 @@ def forces(x, u, p):
 
 
 @kernel(inline=True)
-def derivative_terms_rho(x, beta_c, de, p, rho):
-    """The state derivative as a 7-tuple (Wang & Stengel eqs. 20-24 and 35):
+def terms_s(V, gamma, h, alpha, q, beta, beta_dot, beta_c, de, p, rho):
+    """The state derivative as a 7-tuple in the order of :class:`X` (Wang & Stengel eqs.
+    20-24 and 35), the equations written once:
 
     V_dot = (T cos a - D)/m - mu sin(g)/r^2,
     gamma_dot = (L + T sin a)/(m V) - (mu - V^2 r) cos(g)/(V r^2),
     h_dot = V sin g, alpha_dot = q - gamma_dot, q_dot = M_yy/I_yy,
     beta_ddot = -2 zeta w_n beta_dot - w_n^2 beta + w_n^2 beta_c,  r = h + R_E.
     """
-    T, D, L, M = forces_rho(x, de, p, rho)
-    V = x[X.V]
-    sa, ca = sincos(x[X.alpha])
-    sg, cg = sincos(x[X.gamma])
-    r = x[X.h] + p[P.R_E]
+    T, D, L, M = forces_s(V, alpha, q, beta, de, p, rho)
+    sa, ca = sincos(alpha)
+    sg, cg = sincos(gamma)
+    r = h + p[P.R_E]
     mu = p[P.mu]
     inv_r2 = 1.0 / (r * r)
     gamma_dot = (L + T * sa) * p[P.inv_m] / V - (mu - V * V * r) * cg * inv_r2 / V
@@ -123,11 +136,18 @@ def derivative_terms_rho(x, beta_c, de, p, rho):
         (T * ca - D) * p[P.inv_m] - mu * sg * inv_r2,  # V
         gamma_dot,  # gamma
         V * sg,  # h
-        x[X.q] - gamma_dot,  # alpha
+        q - gamma_dot,  # alpha
         M * p[P.inv_Iyy],  # q
-        x[X.beta_dot],  # beta
-        -2.0 * p[P.zeta] * wn * x[X.beta_dot] - wn * wn * (x[X.beta] - beta_c),  # beta_dot
+        beta_dot,  # beta
+        -2.0 * p[P.zeta] * wn * beta_dot - wn * wn * (beta - beta_c),  # beta_dot
     )
+
+
+@kernel(inline=True)
+def derivative_terms_rho(x, beta_c, de, p, rho):
+    """:func:`terms_s` at the state ``x`` (layout :class:`X`)."""
+    return terms_s(x[X.V], x[X.gamma], x[X.h], x[X.alpha], x[X.q], x[X.beta], x[X.beta_dot],
+                   beta_c, de, p, rho)
 
 
 @kernel(inline=True)
@@ -146,68 +166,115 @@ def derivatives(x, u, p):
     return out
 
 
+# --- the flight layout: the simulator's (docs/winged_cone.md, "Flying it") ----------------
+# positions in terms_s' tuple (plain ints: numba indexes a tuple by a constant)
+_IV, _IG, _IH, _IA, _IQ, _IB, _IBD = (int(X.V), int(X.gamma), int(X.h), int(X.alpha), int(X.q),
+                                      int(X.beta), int(X.beta_dot))
+
+
 @kernel(inline=True)
-def rk4_step(x, u, p, dt, tmp):
-    """One classical Runge-Kutta step with the input held, in place on ``x``
-    (``tmp``: a 7-element work array for the stage states)."""
+def flight_terms(f, beta_c, de, p, rho):
+    """The derivative of the flight state ``f`` (layout :class:`FX`: V, h, gamma, theta,
+    Q, beta, beta_dot) from :func:`terms_s`, with alpha = theta - gamma and
+    theta_dot = alpha_dot + gamma_dot = Q."""
+    d = terms_s(f[FX.V], f[FX.gamma], f[FX.h], f[FX.theta] - f[FX.gamma], f[FX.Q], f[FX.beta],
+                f[FX.beta_dot], beta_c, de, p, rho)
+    return d[_IV], d[_IH], d[_IG], f[FX.Q], d[_IQ], d[_IB], d[_IBD]
+
+
+@kernel(inline=True)
+def rk4_step(f, u, p, dt, tmp):
+    """One classical Runge-Kutta step of the flight state ``f`` (:class:`FX`) with the
+    input held, in place (``tmp``: a 7-element work array for the stage states): the
+    simulator's plant element for this vehicle."""
     bc = u[0]
     de = u[1]
-    k1 = derivative_terms_rho(x, bc, de, p, density(x[X.h], p))
+    k1 = flight_terms(f, bc, de, p, density(f[FX.h], p))
     for i in range(N_STATES):
-        tmp[i] = x[i] + 0.5 * dt * k1[i]
-    k2 = derivative_terms_rho(tmp, bc, de, p, density(tmp[X.h], p))
+        tmp[i] = f[i] + 0.5 * dt * k1[i]
+    k2 = flight_terms(tmp, bc, de, p, density(tmp[FX.h], p))
     for i in range(N_STATES):
-        tmp[i] = x[i] + 0.5 * dt * k2[i]
-    k3 = derivative_terms_rho(tmp, bc, de, p, density(tmp[X.h], p))
+        tmp[i] = f[i] + 0.5 * dt * k2[i]
+    k3 = flight_terms(tmp, bc, de, p, density(tmp[FX.h], p))
     for i in range(N_STATES):
-        tmp[i] = x[i] + dt * k3[i]
-    k4 = derivative_terms_rho(tmp, bc, de, p, density(tmp[X.h], p))
+        tmp[i] = f[i] + dt * k3[i]
+    k4 = flight_terms(tmp, bc, de, p, density(tmp[FX.h], p))
     h6 = dt / 6.0
     for i in range(N_STATES):
-        x[i] += h6 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+        f[i] += h6 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
 
 
 @kernel
-def rk4_steps(x, u, p, dt, n):
-    """``n`` :func:`rk4_step` s in place on ``x`` (the plain Python entry point)."""
-    tmp = np.empty_like(x)
+def rk4_steps(f, u, p, dt, n):
+    """``n`` :func:`rk4_step` s in place on the flight state ``f`` (the plain Python entry point)."""
+    tmp = np.empty_like(f)
     for _ in range(n):
-        rk4_step(x, u, p, dt, tmp)
+        rk4_step(f, u, p, dt, tmp)
 
 
-# positions in derivative_terms_rho's tuple (plain ints: numba indexes a tuple by a constant)
-_IV, _IG, _IH, _IQ = int(X.V), int(X.gamma), int(X.h), int(X.q)
+def to_flight(x) -> np.ndarray:
+    """The flight state (:class:`FX`) of a state in the papers' layout (:class:`X`)."""
+    x = np.asarray(x)
+    f = np.empty(N_STATES, dtype=x.dtype)
+    for name in ("V", "h", "gamma", "beta", "beta_dot"):
+        f[FX[name]] = x[X[name]]
+    f[FX.theta] = x[X.alpha] + x[X.gamma]
+    f[FX.Q] = x[X.q]
+    return f
+
+
+def from_flight(f) -> np.ndarray:
+    """The state in the papers' layout (:class:`X`) of a flight state (:class:`FX`)."""
+    f = np.asarray(f)
+    x = np.empty(N_STATES, dtype=f.dtype)
+    for name in ("V", "h", "gamma", "beta", "beta_dot"):
+        x[X[name]] = f[FX[name]]
+    x[X.alpha] = f[FX.theta] - f[FX.gamma]
+    x[X.q] = f[FX.Q]
+    return x
 
 
 @kernel(inline=True)
-def pitch_terms(x, p, rho):
-    """q_dot = Q0 + Qc delta_e from the plant's derivatives (q_dot is affine in delta_e):
-    Qc = qbar S c_bar c_e / I_yy.  Returns ``(Q0, Qc)``."""
-    d0 = derivative_terms_rho(x, x[X.beta], 0.0, p, rho)
-    d1 = derivative_terms_rho(x, x[X.beta], 1.0, p, rho)
-    return d0[_IQ], d1[_IQ] - d0[_IQ]
-
-
-@kernel(inline=True)
-def velocity_terms(x, p, rho):
-    """V_dot = V0 + Vc beta on the thrust fit's branch of the state's beta:
-    Vc = qbar S (dC_T/d beta) cos(alpha) / m.  Returns ``(V0, Vc, gamma_dot, h_dot)``."""
-    d = derivative_terms_rho(x, x[X.beta], 0.0, p, rho)
-    V = x[X.V]
-    _, ca = sincos(x[X.alpha])
-    Vc = 0.5 * rho * V * V * p[P.S] * thrust_slope(x[X.beta], p) * ca * p[P.inv_m]
-    return d[_IV] - Vc * x[X.beta], Vc, d[_IG], d[_IH]
+def pitch_velocity_terms(V, gamma, h, alpha, q, beta, p, rho):
+    """q_dot = Q0 + Qc delta_e and V_dot = V0 + Vc beta from :func:`terms_s` (q_dot is
+    affine in delta_e; V_dot in beta on the thrust fit's branch of the state's beta):
+    Qc = qbar S c_bar c_e / I_yy, Vc = qbar S (dC_T/d beta) cos(alpha) / m.  Returns
+    ``(Q0, Qc, V0, Vc, gamma_dot, h_dot)``."""
+    d0 = terms_s(V, gamma, h, alpha, q, beta, 0.0, beta, 0.0, p, rho)
+    d1 = terms_s(V, gamma, h, alpha, q, beta, 0.0, beta, 1.0, p, rho)
+    _, ca = sincos(alpha)
+    Vc = 0.5 * rho * V * V * p[P.S] * thrust_slope(beta, p) * ca * p[P.inv_m]
+    return d0[_IQ], d1[_IQ] - d0[_IQ], d0[_IV] - Vc * beta, Vc, d0[_IG], d0[_IH]
 
 
 @kernel
 def control_terms(x, p):
-    """The control-oriented terms :data:`CONTROL_TERMS` at the state ``x``:
+    """The control-oriented terms :data:`CONTROL_TERMS` at the state ``x`` (:class:`X`):
     ``(Q0, Qc, V0, Vc, gamma_dot, h_dot)``; they reproduce the plant's q_dot, V_dot,
     gamma_dot and h_dot exactly."""
-    rho = density(x[X.h], p)
-    Q0, Qc = pitch_terms(x, p, rho)
-    V0, Vc, gd, hd = velocity_terms(x, p, rho)
-    return Q0, Qc, V0, Vc, gd, hd
+    return pitch_velocity_terms(x[X.V], x[X.gamma], x[X.h], x[X.alpha], x[X.q], x[X.beta], p,
+                                density(x[X.h], p))
+
+
+@kernel(inline=True)
+def flight_control_terms(f, beta_c, de_min, de_max, p):
+    """The controllers' control-oriented terms at the flight state ``f`` (:class:`FX`), in
+    the form and order of the flexible vehicle's
+    :func:`~hyperftc.vehicle.dynamics.control_terms`: ``(V0, Vc, Q0, Qc, G0, Ga, de_eq,
+    h_dot)``.  V_dot = V0 + Vc beta (the engine state, which the throttle command drives
+    through the engine's second-order lag); q_dot = Q0 + Qc delta_e; ``de_eq = -Q0/Qc``
+    clipped to [de_min, de_max]; G0 the flight-path rate (the elevator makes no lift
+    here) and Ga = qbar S C_L,alpha / (m V) the lift's slope; ``beta_c`` is not used (no
+    thrust moment)."""
+    V = f[FX.V]
+    gamma = f[FX.gamma]
+    alpha = f[FX.theta] - gamma
+    rho = density(f[FX.h], p)
+    Q0, Qc, V0, Vc, G0, h_dot = pitch_velocity_terms(V, gamma, f[FX.h], alpha, f[FX.Q],
+                                                     f[FX.beta], p, rho)
+    de = min(max(-Q0 / Qc, de_min), de_max)
+    Ga = 0.5 * rho * V * p[P.S] * p[P.CL_alpha] * p[P.inv_m]
+    return V0, Vc, Q0, Qc, G0, Ga, de, h_dot
 
 
 # --- the vehicle ----------------------------------------------------------------------
@@ -249,11 +316,40 @@ class WingedConeTrim:
     def delta_e(self) -> float:
         return float(self.control[U.delta_e])
 
+    @property
+    def phi(self) -> float:
+        """The first input at trim (the throttle; the flexible vehicle's fuel ratio phi)."""
+        return float(self.control[U.beta_c])
+
     def as_dict(self) -> dict:
         return {"velocity": self.velocity, "altitude": self.altitude,
                 "flight_path_angle": self.flight_path_angle, "alpha_deg": math.degrees(self.alpha),
                 "beta": self.beta, "elevator_deg": math.degrees(self.delta_e),
                 "residual": self.residual}
+
+
+@dataclasses.dataclass(frozen=True)
+class FlightTrim:
+    """A trim as the simulator uses it: ``state`` in the flight layout (:class:`FX`),
+    ``control`` ``[beta_c, delta_e]``; ``phi`` is the throttle (the first input)."""
+
+    velocity: float
+    altitude: float
+    flight_path_angle: float
+    state: np.ndarray
+    control: np.ndarray
+    residual: float
+    alpha: float
+    phi: float
+    delta_e: float
+
+
+@functools.lru_cache(maxsize=16)
+def _plant_step_limit(params: WingedConeParameters) -> tuple[float, str]:
+    ghv = WingedCone(params)
+    lin = ghv.linearize(ghv.trim(check_limits=False))
+    fastest = float(np.max(np.abs(np.linalg.eigvals(lin.A))))
+    return 2.78 / fastest, f"RK4 is unstable on the fastest pole ({fastest:.3g} rad/s) beyond it"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -331,6 +427,51 @@ class WingedCone:
     def __repr__(self) -> str:
         return f"WingedCone(m={self.params.m}, Iyy={self.params.Iyy}, S={self.params.S})"
 
+    def __eq__(self, other) -> bool:
+        return isinstance(other, WingedCone) and self.params == other.params
+
+    def __hash__(self) -> int:
+        return hash(self.params)
+
+    def scaled(self, factors) -> WingedCone:
+        """A copy with named parameters multiplied by factors (:meth:`WingedConeParameters.scaled`)."""
+        return WingedCone(self.params.scaled(factors))
+
+    # flying it: what the simulator's run path asks of a vehicle (docs/winged_cone.md) ------
+    #: the simulator flies the flight layout :class:`FX`, and its plant element is this
+    #: vehicle's RK4 step on it
+    flight_names = FLIGHT_NAMES
+    flight_units = FLIGHT_UNITS
+    elastic = False
+
+    @property
+    def maneuver_profile(self) -> tuple[float, float, float, float]:
+        """``(V0, V_final, h0, h_final)`` of this vehicle's ``maneuver`` scenario: the
+        paper's climb and acceleration (t = 100-400 s, eqs. 55-56) scaled to the envelope
+        of the Mach-15 fits: +1000 ft/s and +10,000 ft from the cruise condition (our
+        choice; docs/winged_cone.md)."""
+        V, h = self.cruise
+        return V, V + 1000.0, h, h + 10000.0
+
+    @property
+    def plant(self):
+        """The loop's plant element: :func:`rk4_step` on the flight layout."""
+        return rk4_step
+
+    def flight_trim(self, velocity: float, altitude: float, flight_path_angle: float = 0.0) -> FlightTrim:
+        """:meth:`trim` with its state in the flight layout (:class:`FX`)."""
+        tp = self.trim(velocity, altitude, flight_path_angle)
+        f = to_flight(tp.state)
+        f.setflags(write=False)
+        return FlightTrim(tp.velocity, tp.altitude, tp.flight_path_angle, f, tp.control, tp.residual,
+                          tp.alpha, tp.beta, tp.delta_e)
+
+    def plant_step_limit(self) -> tuple[float, str]:
+        """The longest RK4 step the simulator accepts, and why: RK4's stability interval
+        |h lambda| < 2.78 on the fastest pole of the linear model at the cruise trim (the
+        short period's unstable root and the engine's 5 rad/s are far below 100 Hz)."""
+        return _plant_step_limit(self.params)
+
     def require(self, *features: str) -> None:
         """Raise :class:`ConfigError` if this vehicle lacks any of ``features``."""
         unknown = [f for f in features if f not in FEATURES]
@@ -359,9 +500,9 @@ class WingedCone:
         x, u = self._check(state, control)
         if not (math.isfinite(dt) and dt > 0 and int(n) >= 1):
             raise StateError(f"step needs dt > 0 and n >= 1, got dt={dt}, n={n}")
-        x = x.copy()
-        rk4_steps(x, u, self._packed, float(dt), int(n))
-        return x
+        f = to_flight(x)
+        rk4_steps(f, u, self._packed, float(dt), int(n))
+        return from_flight(f)
 
     def _check(self, state, control):
         x = np.asarray(state, dtype=float)
@@ -383,15 +524,19 @@ class WingedCone:
 
     # trim and linearisation ---------------------------------------------------------
     def trim(self, velocity: float | None = None, altitude: float | None = None,
-             flight_path_angle: float = 0.0, check_limits: bool = True) -> WingedConeTrim:
-        """Solve V_dot = gamma_dot = q_dot = 0 (q = beta_dot = 0, beta_c = beta) for
-        :data:`TRIM_UNKNOWNS` at (V, h, gamma); the published cruise condition by default.
-        Raises :class:`TrimError` when there is none (within the limits if ``check_limits``)."""
+             flight_path_angle: float = 0.0, check_limits: bool = True,
+             acceleration: float = 0.0, flight_path_rate: float = 0.0) -> WingedConeTrim:
+        """Solve V_dot = ``acceleration``, gamma_dot = ``flight_path_rate``, q_dot = 0
+        (q = beta_dot = 0, beta_c = beta) for :data:`TRIM_UNKNOWNS` at (V, h, gamma); the
+        published cruise condition, level and steady, by default (a quasi-steady manoeuvre
+        point otherwise).  Raises :class:`TrimError` when there is none (within the limits
+        if ``check_limits``)."""
         cv, ch = self.cruise
         V = cv if velocity is None else velocity
         h = ch if altitude is None else altitude
         pr = self.params
-        for what, v in (("velocity", V), ("altitude", h), ("flight-path angle", flight_path_angle)):
+        for what, v in (("velocity", V), ("altitude", h), ("flight-path angle", flight_path_angle),
+                        ("acceleration", acceleration), ("flight-path rate", flight_path_rate)):
             if not isinstance(v, (int, float, np.floating, np.integer)) or not math.isfinite(v):
                 raise StateError(f"{what} must be a finite number, got {v!r}")
         if not pr.V_min <= V <= pr.V_max:
@@ -414,7 +559,7 @@ class WingedCone:
         def residual(z):
             x, u = unpack(z)
             d = derivatives(x, u, self._packed)
-            return np.array([d[X.V], d[X.gamma], d[X.q]]) * scale
+            return np.array([d[X.V] - acceleration, d[X.gamma] - flight_path_rate, d[X.q]]) * scale
 
         with np.errstate(all="ignore"):
             z = optimize.root(residual, np.array([0.03, 0.2, 0.0]), method="hybr",

@@ -41,11 +41,32 @@ class U(enum.IntEnum):
     delta_e = 1
 
 
+class FX(enum.IntEnum):
+    """The flight layout, in which the simulator flies the vehicle: the house's flight
+    header (V, h, gamma, theta, Q: what the sensors measure and every controller reads, in
+    the flexible vehicle's order) and then this vehicle's own states; theta = alpha + gamma,
+    Q = q (docs/winged_cone.md, "Flying it")."""
+
+    V = 0
+    h = 1
+    gamma = 2
+    theta = 3
+    Q = 4
+    beta = 5
+    beta_dot = 6
+
+
 STATE_NAMES = tuple(x.name for x in X)
+FLIGHT_NAMES = tuple(x.name for x in FX)
 INPUT_NAMES = tuple(u.name for u in U)
 STATE_UNITS = {"V": "ft/s", "gamma": "rad", "h": "ft", "alpha": "rad", "q": "rad/s",
                "beta": "-", "beta_dot": "1/s"}
 INPUT_UNITS = {"beta_c": "-", "delta_e": "rad"}
+FLIGHT_UNITS = {"V": "ft/s", "h": "ft", "gamma": "rad", "theta": "rad", "Q": "rad/s",
+                "beta": "1", "beta_dot": "1/s"}
+#: The packed array's last entry: the vehicle form the controllers' model terms dispatch on
+#: (:mod:`hyperftc.vehicle.terms`).
+FORM_CODE = 1.0
 #: What trim solves for (V, h, gamma given; q = beta_dot = 0, beta_c = beta).
 TRIM_UNKNOWNS = ("alpha", "beta", "delta_e")
 #: Outputs of the linear model: the airframe states.
@@ -155,7 +176,7 @@ class WingedConeParameters:
         """The float64 array indexed by :class:`P`: the parameters, then the reciprocals
         :data:`DERIVED` (the kernels multiply where the equations divide)."""
         values = [getattr(self, n) for n in _NAMES] + [1.0 / getattr(self, b) for b in DERIVED.values()]
-        return np.array(values, dtype=np.float64)
+        return np.array(values + [FORM_CODE], dtype=np.float64)
 
     @property
     def delta_e_limits(self) -> tuple[float, float]:
@@ -164,6 +185,41 @@ class WingedConeParameters:
     @property
     def beta_c_limits(self) -> tuple[float, float]:
         return self.beta_c_min, self.beta_c_max
+
+    # the names the simulator's run path reads of every vehicle (the throttle is its first
+    # input, where the flexible vehicle has the fuel ratio phi)
+    @property
+    def phi_min(self) -> float:
+        return self.beta_c_min
+
+    @property
+    def phi_max(self) -> float:
+        return self.beta_c_max
+
+    @property
+    def phi_limits(self) -> tuple[float, float]:
+        return self.beta_c_min, self.beta_c_max
+
+    @property
+    def options(self) -> dict:
+        return {}
+
+    @property
+    def guidance(self) -> tuple:
+        """This vehicle's own guidance gains (none: the controllers' defaults)."""
+        return ()
+
+    def as_dict(self) -> dict[str, float]:
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+
+    def scaled(self, factors) -> WingedConeParameters:
+        """A copy with each named parameter multiplied by its factor (uncertainty studies);
+        :data:`ALIASES` name the flexible vehicle's coefficients by this vehicle's."""
+        factors = {ALIASES.get(k, k): float(v) for k, v in factors.items()}
+        unknown = sorted(set(factors) - set(_NAMES))
+        if unknown:
+            raise ParameterError(f"unknown parameter name(s) of the {NAME} vehicle: {', '.join(unknown)}")
+        return dataclasses.replace(self, **{k: getattr(self, k) * v for k, v in factors.items()})
 
     @property
     def alpha_limits(self) -> tuple[float, float]:
@@ -176,7 +232,10 @@ _NAMES = tuple(f.name for f in dataclasses.fields(WingedConeParameters) if f.nam
 DERIVED = {"inv_m": "m", "inv_Iyy": "Iyy", "inv_hs": "hs"}
 #: Index of each packed parameter (``p[P.CL_alpha]`` in the kernels).
 # built from the names at run time: typed Any (mypy cannot see its members), as parameters.P
-P: Any = cast(Any, enum.IntEnum("P", [(n, i) for i, n in enumerate(_NAMES + tuple(DERIVED))]))
+P: Any = cast(Any, enum.IntEnum("P", [(n, i) for i, n in enumerate(_NAMES + tuple(DERIVED) + ("form",))]))
+#: The flexible vehicle's coefficient names that mean one of this vehicle's (a condition's
+#: ``model_errors`` on ``CM_delta_e`` scales the elevator's moment coefficient c_e).
+ALIASES = {"CM_delta_e": "c_e"}
 
 
 def _from_text(text: str, source: str) -> WingedConeParameters:

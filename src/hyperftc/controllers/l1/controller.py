@@ -50,7 +50,7 @@ from hyperftc.controllers.registry import register, register_configuration
 from hyperftc.errors import ConfigError
 from hyperftc.numerics import kernel
 from hyperftc.scenarios.references import R
-from hyperftc.vehicle.dynamics import control_terms, density, pitch_terms
+from hyperftc.vehicle.terms import control_terms, thrust_pitch
 from hyperftc.vehicle.parameters import X
 
 # --- layout of one scalar L1 loop (parameters) -----------------------------------------
@@ -357,8 +357,7 @@ def thrust_share(cp, cs, xm, pn, phi, shortfall, eff):
     available) Q_c in the nominal model's units, scaled back to the real effectiveness
     (1 + sigma_bar, or the known loss) and divided by dQ_dot/dphi of the control-oriented
     model (eq. 7) at the measured state."""
-    rho = density(xm[X.h], pn)
-    Q_phi = pitch_terms(xm, 1.0, pn, rho)[0] - pitch_terms(xm, 0.0, pn, rho)[0]
+    Q_phi = thrust_pitch(xm, pn)
     if Q_phi == 0.0:
         return phi
     comp = cp[PQ + LP_COMP]
