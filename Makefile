@@ -29,10 +29,16 @@ lint: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks examples
 	$(BIN)/mypy
 
+# BEFORE: the commit the closed loop and simulate() are timed against (the tree before the
+# run description, declared layouts and the composed loop: docs/simulation.md)
+BEFORE ?= fed09a7
+
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_simulation.py
 	$(BIN)/python benchmarks/bench_batched.py
 	$(BIN)/python benchmarks/bench_campaign.py --runs 1000
+	rm -rf .bench-before && mkdir .bench-before && git archive $(BEFORE) src | tar -x -C .bench-before
+	$(BIN)/python benchmarks/bench_loop_ab.py .bench-before/src --repeat 3
 
 clean:
-	rm -rf $(VENV) results .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) results .pytest_cache .mypy_cache .ruff_cache .bench-before

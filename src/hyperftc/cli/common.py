@@ -32,8 +32,9 @@ def add_vehicle_options(p: argparse.ArgumentParser, nominal: bool = True) -> Non
     """``--vehicle`` and ``--set`` (and, for commands that fly a controller, ``--nominal-set``)."""
     g = p.add_argument_group("vehicle")
     g.add_argument("--vehicle", metavar="NAME|TOML", help="a packaged vehicle: paper (the "
-                   "default, hyperftc/data/vehicle.toml) or parker2007 (Parker et al. 2007, "
-                   "rigid); or a complete vehicle parameter file")
+                   "default, hyperftc/data/vehicle.toml), parker2007 (Parker et al. 2007, "
+                   "rigid) or winged-cone (NASA's generic hypersonic vehicle, its own layout: "
+                   "docs/winged_cone.md); or a complete flexible-vehicle parameter file")
     g.add_argument("--set", metavar="NAME=VALUE", action="append", default=[],
                    help="override one vehicle parameter, e.g. --set CD_0=0.010131 (repeatable)"
                    + ("; the controller's model follows unless --nominal-set is given" if nominal else ""))

@@ -221,9 +221,10 @@ def build_document(args) -> tuple[dict, str | None]:
         if args.vehicle is not None:
             if not args.vehicle.strip():
                 raise UsageError("--vehicle: the name is empty")
-            from hyperftc.vehicle.parameters import PACKAGED
+            from hyperftc.vehicle.model import vehicle_names, vehicle_spec
 
-            key = "name" if args.vehicle in PACKAGED else "file"
+            named = args.vehicle in vehicle_names() or vehicle_spec_name(args.vehicle, vehicle_spec)
+            key = "name" if named else "file"
             section = {key: args.vehicle if key == "name" else str(Path(args.vehicle).resolve()),
                        **({"set": section["set"]} if "set" in section else {})}
         if args.set:
@@ -231,6 +232,18 @@ def build_document(args) -> tuple[dict, str | None]:
         doc["vehicle"] = section
     _criteria(doc, args)
     return doc, source
+
+
+def vehicle_spec_name(text: str, vehicle_spec) -> bool:
+    """Whether ``text`` names a packaged vehicle in another spelling (``winged-cone``)."""
+    from hyperftc.vehicle.model import vehicle_names
+
+    if Path(text).suffix:
+        return False
+    try:
+        return vehicle_spec(text) in vehicle_names()
+    except Exception:  # noqa: BLE001 - not a name: a file (checked where it is read)
+        return False
 
 
 def _criteria(doc: dict, args) -> None:

@@ -104,6 +104,9 @@ class Controller:
     n_state: int
     step: typing.ClassVar[typing.Callable[..., None]]  # a kernel, set as staticmethod(fn)
     tunables: dict = {}
+    #: what the vehicle must have for this controller to fly it (vehicle attributes such
+    #: as ``"elastic"``); a run on a vehicle without says so in one line
+    requires: tuple[str, ...] = ()
 
     @classmethod
     def from_config(cls, scenario: str = "cruise", **params):

@@ -66,8 +66,8 @@ from hyperftc.controllers.registry import register, register_configuration
 from hyperftc.errors import ConfigError
 from hyperftc.numerics import kernel
 from hyperftc.scenarios.references import R
-from hyperftc.vehicle.terms import control_terms
 from hyperftc.vehicle.parameters import X
+from hyperftc.vehicle.terms import control_terms
 
 # parameter entries after the guidance header; then the options: position sync (0 end,
 # 1 mean), position source (0 measured, 1 model), delay and horizon (samples), and the

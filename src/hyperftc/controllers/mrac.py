@@ -58,8 +58,8 @@ from hyperftc.controllers.registry import register, register_configuration
 from hyperftc.errors import ConfigError
 from hyperftc.numerics import kernel
 from hyperftc.scenarios.references import R
-from hyperftc.vehicle.terms import control_terms
 from hyperftc.vehicle.parameters import X
+from hyperftc.vehicle.terms import control_terms
 
 # --- one scalar MRAC loop: parameters, then state --------------------------------------
 # (MP_AZ, MP_GZ: the CRM deviation's pole exp(-(K + L) Ts) and input gain L/(K + L))

@@ -26,8 +26,8 @@ from hyperftc.controllers.layout import GL, GL_UNITS, GS, G, declare, entries
 from hyperftc.controllers.registry import register, register_configuration
 from hyperftc.numerics import kernel
 from hyperftc.scenarios.references import R
-from hyperftc.vehicle.terms import control_terms
 from hyperftc.vehicle.parameters import X
+from hyperftc.vehicle.terms import control_terms
 
 #: parameters after the guidance header: the gains, the derivative filter, the integral limits
 PARAMS = declare("PIDParams", ("KP_V", "KI_V", "KD_V", "KP_Q", "KI_Q", "KD_Q", "D_A", "I_MAX_V",

@@ -84,6 +84,11 @@ class Replay(Controller):
             object.__setattr__(self, "gain", g)
 
     @property
+    def requires(self) -> tuple[str, ...]:  # type: ignore[override]  # per instance here
+        """The feedback's plan and gain are in the flexible vehicle's eleven states."""
+        return ("elastic",) if self.plan is not None else ()
+
+    @property
     def n_params(self) -> int:  # type: ignore[override]
         n = self.commands.shape[0]
         return RP.END + 2 * n + (0 if self.plan is None else N_STATES * n + 2 * N_STATES)

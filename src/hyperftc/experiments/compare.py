@@ -248,9 +248,8 @@ def _cond_name(conditions) -> str:
 
 def _compare(conditions, controllers, settings, workers, progress, log, store, base) -> dict:
     from hyperftc.experiments.sweep import run_sweep
-    from hyperftc.simulation.batch import build_vehicles
     from hyperftc.progress import work
-    from hyperftc.simulation.batch import vehicle_record
+    from hyperftc.simulation.batch import build_vehicles, vehicle_record
 
     controllers = list(dict.fromkeys(controllers))
     if not controllers:

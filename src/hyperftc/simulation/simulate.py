@@ -17,7 +17,7 @@ from hyperftc.simulation import loop
 from hyperftc.simulation.streaming import new_accumulator
 from hyperftc.vehicle.dynamics import DENSITY_STEP_MAX
 from hyperftc.vehicle.model import Vehicle, describe, packaged_table, parameter_table
-from hyperftc.vehicle.parameters import N_STATES, STATE_NAMES, X
+from hyperftc.vehicle.parameters import STATE_NAMES, X
 
 
 @dataclasses.dataclass(frozen=True)
@@ -309,13 +309,15 @@ def run_arrays(scenario, controller, faults=(), duration=None, dt=0.01, *, vehic
     limits = (*phi_lim, *de_lim)
     acc = new_accumulator(float(settling_time), limits,
                           rate_limit_dps=cond.elevator_rate_limit_dps, dt=float(dt))
-    out = loop.new_output(n + 1 if history else 1, len(names))  # every row up to n_rows is written by the loop
+    # every row up to n_rows is written by the loop
+    out = loop.new_output(n + 1 if history else 1, len(names))
     kernels = {"plant": vehicle.plant, **(elements or {})} if vehicle.plant is not None else elements
     de_col = np.empty(0 if history else n + 1)
     t_loop = time.perf_counter()
     status, rows = loop.run_closed_loop(type(ctrl).step, x0, u0, vehicle.packed, pn, cp, cs, refs,
                                         fault_arr, act, noise=noise_arr, dt=float(dt),
-                                        n_sub=int(options.n_sub), bounds=options.bounds(vehicle.params), out=out,
+                                        n_sub=int(options.n_sub), bounds=options.bounds(vehicle.params),
+                                        out=out,
                                         compiled=compiled, delay=delay, sensors=sensors,
                                         sensor_draws=draws, acc=acc, de_col=de_col,
                                         label=_label(controller, ctrl), elements=kernels)

@@ -167,8 +167,8 @@ def vehicle_spec(spec) -> "str | dict | None":
         return vehicle_spec(VehicleParameters.from_toml(spec))
     if isinstance(spec, dict):
         return vehicle_spec(_from_table(spec))
-    raise ConfigError(f"a vehicle is a packaged name ({', '.join([*PACKAGED, WINGED_CONE])}), a parameter file "
-                      f"or a parameter table, got {spec!r}")
+    raise ConfigError(f"a vehicle is a packaged name ({', '.join([*PACKAGED, WINGED_CONE])}), "
+                      f"a parameter file or a parameter table, got {spec!r}")
 
 
 def parameter_table(params) -> dict:

@@ -7,7 +7,7 @@ eq. (7) terms (:func:`hyperftc.vehicle.dynamics.control_terms`) or the winged co
 (:func:`hyperftc.vehicle.winged_cone.flight_control_terms`).  Both take the state in the
 vehicle's flight layout, whose header (V, h, gamma, theta, Q) every controller reads, and
 return ``(V0, Vc, Q0, Qc, G0, Ga, de_eq, h_dot)``.  A branch on one packed number is all a
-new vehicle costs the controllers (docs/vehicles.md).
+new vehicle costs the controllers (docs/winged_cone.md, "Flying it").
 """
 
 from __future__ import annotations

@@ -36,6 +36,7 @@ from hyperftc.vehicle.winged_cone_parameters import (
     FEATURES,
     FLIGHT_NAMES,
     FLIGHT_UNITS,
+    FX,
     INPUT_NAMES,
     INPUT_UNITS,
     N_INPUTS,
@@ -47,7 +48,6 @@ from hyperftc.vehicle.winged_cone_parameters import (
     TRIM_UNKNOWNS,
     P,
     U,
-    FX,
     WingedConeParameters,
     X,
 )

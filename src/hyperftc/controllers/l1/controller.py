@@ -50,8 +50,8 @@ from hyperftc.controllers.registry import register, register_configuration
 from hyperftc.errors import ConfigError
 from hyperftc.numerics import kernel
 from hyperftc.scenarios.references import R
-from hyperftc.vehicle.terms import control_terms, thrust_pitch
 from hyperftc.vehicle.parameters import X
+from hyperftc.vehicle.terms import control_terms, thrust_pitch
 
 # --- layout of one scalar L1 loop (parameters) -----------------------------------------
 LOOP_PARAMS = declare("L1LoopParams", (
