@@ -38,7 +38,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_batched.py
 	$(BIN)/python benchmarks/bench_campaign.py --runs 1000
 	rm -rf .bench-before && mkdir .bench-before && git archive $(BEFORE) src | tar -x -C .bench-before
-	$(BIN)/python benchmarks/bench_loop_ab.py .bench-before/src --repeat 3
+	$(BIN)/python benchmarks/bench_loop_ab.py .bench-before/src --repeat 3 --rounds 5
 
 clean:
 	rm -rf $(VENV) results .pytest_cache .mypy_cache .ruff_cache .bench-before

@@ -3,7 +3,8 @@
 Run:  .venv/bin/python benchmarks/bench_loop_ab.py OTHER_SRC [--repeat N]
 
 e.g. ``git worktree add --detach /tmp/before fed09a7`` and ``OTHER_SRC=/tmp/before/src``.
-Each tree is timed in a process of its own (one ``PYTHONPATH`` each), alternately, twice:
+Each tree is timed in processes of its own (one ``PYTHONPATH`` each), alternately, ``--rounds``
+times (two by default):
 a 500 s manoeuvre with an elevator loss of 0.2 at 150 s per controller, after a warm-up run
 that compiles or loads its loop; best of ``--repeat`` in CPU time (``time.process_time``:
 the machine may be shared). Prints both trees' times and the ratio this / other.
@@ -48,10 +49,13 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("other", help="the other tree's src folder")
     ap.add_argument("--repeat", type=int, default=7)
+    ap.add_argument("--rounds", type=int, default=2,
+                    help="processes per tree, alternating (the best of them counts: one process's "
+                         "memory layout can cost 10 %%)")
     a = ap.parse_args()
     mine = str(Path(__file__).resolve().parents[1] / "src")
     best: dict = {"this": {}, "other": {}}
-    for _ in range(2):
+    for _ in range(a.rounds):
         for label, src in (("other", a.other), ("this", mine)):
             for c, v in timed(src, a.repeat).items():
                 old = best[label].get(c, [1e9, 1e9])

@@ -196,3 +196,45 @@ def test_compare_cli_prints_its_table(capsys):
     assert main(args + ["--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
     assert "winged_cone" in json.dumps(doc.get("vehicle", doc))
+
+
+@pytest.fixture
+def flown(monkeypatch):
+    """The (plant, model) of every run in this process."""
+    import importlib
+
+    sim = importlib.import_module("hyperftc.simulation.simulate")
+    seen: list = []
+    real = sim.run_arrays
+
+    def run_arrays(*args, **kw):
+        raw = real(*args, **kw)
+        seen.append((raw.vehicle, raw.nominal, raw.trim.state.copy()))
+        return raw
+
+    monkeypatch.setattr(sim, "run_arrays", run_arrays)
+    return seen
+
+
+def test_tune_and_montecarlo_fly_it(ghv, flown, capsys, tmp_path):
+    import tomllib
+
+    from hyperftc.cli.main import main
+
+    out = tmp_path / "pid-wc.toml"
+    assert main(["tune", "pid", "--vehicle", "winged-cone", "--budget", "5", "--popsize", "1",
+                 "--scenario", "cruise", "--duration", "60", "--workers", "1", "--out", str(out)]) == 0
+    assert tomllib.loads(out.read_text())["tuning"]["vehicle"] == "winged_cone"
+    assert main(["montecarlo", "--vehicle", "winged-cone", "--runs", "2", "--duration", "40",
+                 "--controllers", "pid", "--uncertainty", "CD_0=uniform:-0.05:0.05", "--workers", "1",
+                 "--no-report", "--quiet", "--out", str(tmp_path / "mc"), "--json"]) == 0
+    manifest = json.loads((tmp_path / "mc" / "manifest.json").read_text())
+    assert manifest["config"]["vehicle"] == {"name": "winged_cone"}
+    assert flown
+    trim = ghv.flight_trim(*ghv.cruise).state
+    for plant, model, x0 in flown:  # every run flew the winged cone (the MC's plants drawn around it)
+        assert isinstance(plant, WingedCone) and model.params == ghv.params
+        assert plant.params.replace(CD_0=ghv.params.CD_0) == ghv.params
+        assert x0.shape == (7,)
+        if plant == ghv:
+            np.testing.assert_allclose(x0, trim, rtol=1e-12)

@@ -127,6 +127,9 @@ def max_plant_step(params) -> tuple[float, str]:
       for |dh| / hs <= ``DENSITY_STEP_MAX`` (:func:`~hyperftc.vehicle.dynamics.density_step`);
       with |h_dot| <= 1.5 V_max that is h <= 0.05 hs / (1.5 V_max) (0.0475 s).
     """
+    own = getattr(params, "plant_step_limit", None)
+    if own is not None:  # a vehicle of another form says its own (the winged cone)
+        return own()
     elastic = 2.8 / max(params.omega1, params.omega2, params.omega3)
     density = DENSITY_STEP_MAX * params.hs / (1.5 * params.V_max)
     if elastic <= density:
@@ -199,8 +202,7 @@ def _checked(scenario, controller, faults, duration, dt, vehicle, options, seed,
     duration = scen.default_duration if duration is None else duration
     n = check_time(duration, dt)
     check_seed(seed)
-    own_limit = getattr(vehicle, "plant_step_limit", None)
-    limit, why = own_limit() if own_limit is not None else max_plant_step(vehicle.params)
+    limit, why = max_plant_step(vehicle.params)
     if dt / options.n_sub > limit:
         raise ConfigError(f"plant step dt/n_sub = {dt / options.n_sub:g} s exceeds {limit:.4g} s "
                           f"({why}); raise n_sub or lower dt")

@@ -330,18 +330,17 @@ class WingedConeTrim:
 
 @dataclasses.dataclass(frozen=True)
 class FlightTrim:
-    """A trim as the simulator uses it: ``state`` in the flight layout (:class:`FX`),
-    ``control`` ``[beta_c, delta_e]``; ``phi`` is the throttle (the first input)."""
+    """A trim as the simulator uses it: ``state`` in the flight layout (:class:`FX`); every
+    other attribute (``control``, ``alpha``, ``phi``: the throttle, ``delta_e``...) is the
+    :class:`WingedConeTrim` ``trim``'s."""
 
-    velocity: float
-    altitude: float
-    flight_path_angle: float
+    trim: WingedConeTrim
     state: np.ndarray
-    control: np.ndarray
-    residual: float
-    alpha: float
-    phi: float
-    delta_e: float
+
+    def __getattr__(self, name):
+        if name.startswith("__"):
+            raise AttributeError(name)
+        return getattr(self.trim, name)
 
 
 @functools.lru_cache(maxsize=16)
@@ -463,8 +462,7 @@ class WingedCone:
         tp = self.trim(velocity, altitude, flight_path_angle)
         f = to_flight(tp.state)
         f.setflags(write=False)
-        return FlightTrim(tp.velocity, tp.altitude, tp.flight_path_angle, f, tp.control, tp.residual,
-                          tp.alpha, tp.beta, tp.delta_e)
+        return FlightTrim(tp, f)
 
     def plant_step_limit(self) -> tuple[float, str]:
         """The longest RK4 step the simulator accepts, and why: RK4's stability interval

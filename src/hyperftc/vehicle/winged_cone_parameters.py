@@ -204,6 +204,13 @@ class WingedConeParameters:
     def options(self) -> dict:
         return {}
 
+    def plant_step_limit(self) -> tuple[float, str]:
+        """The longest RK4 step the simulator accepts for these parameters, and why
+        (:meth:`hyperftc.vehicle.winged_cone.WingedCone.plant_step_limit`)."""
+        from hyperftc.vehicle.winged_cone import WingedCone
+
+        return WingedCone(self).plant_step_limit()
+
     @property
     def guidance(self) -> tuple:
         """This vehicle's own guidance gains (none: the controllers' defaults)."""
