@@ -238,3 +238,16 @@ def test_tune_and_montecarlo_fly_it(ghv, flown, capsys, tmp_path):
         assert x0.shape == (7,)
         if plant == ghv:
             np.testing.assert_allclose(x0, trim, rtol=1e-12)
+
+
+def test_trim_cli_at_its_reference_condition(ghv, capsys):
+    from hyperftc.cli.main import main
+
+    assert main(["trim", "--vehicle", "winged-cone", "--json"]) == 0
+    r = json.loads(capsys.readouterr().out)
+    tp = ghv.trim()
+    assert (r["velocity"], r["altitude"]) == ghv.cruise
+    assert r["alpha_deg"] == pytest.approx(math.degrees(tp.alpha), rel=1e-12)
+    assert r["unstable_poles"] == 1  # the short period (C_M,alpha > 0 at trim)
+    assert main(["trim", "--vehicle", "winged-cone", "--velocity", "8000"]) == 2
+    assert "outside the model's range" in capsys.readouterr().err

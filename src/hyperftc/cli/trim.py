@@ -9,8 +9,10 @@ def register(sub) -> None:
     p = sub.add_parser("trim", help="trim the vehicle and analyse its linearisation",
                        description="Trim the vehicle at a flight condition (eqs. 1-6) and "
                                    "print the equilibrium, poles, modes and zeros.")
-    p.add_argument("--velocity", type=finite_float, default=8000.0, help="ft/s (default 8000)")
-    p.add_argument("--altitude", type=finite_float, default=80000.0, help="ft (default 80000)")
+    p.add_argument("--velocity", type=finite_float, default=None,
+                   help="ft/s (default: the vehicle's reference condition, 8000 for the paper's)")
+    p.add_argument("--altitude", type=finite_float, default=None,
+                   help="ft (default: the vehicle's reference condition, 80000 for the paper's)")
     p.add_argument("--flight-path-angle", type=finite_float, default=0.0, help="rad (default 0)")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     add_vehicle_options(p, nominal=False)
@@ -39,6 +41,34 @@ def analyse(vehicle, velocity, altitude, gamma=0.0) -> dict:
         "zeros_elevator_to_flight_path": lm.zeros("delta_e", "gamma"),
     })
     return out
+
+
+def analyse_own_layout(vehicle, velocity, altitude, gamma=0.0) -> dict:
+    """:func:`analyse` for a vehicle with its own layout (the winged cone): the trim, its
+    forces and the poles of its linearisation."""
+    t = vehicle.trim(velocity, altitude, gamma)
+    poles = vehicle.linearize(t).poles()
+    out = t.as_dict()
+    out.update({"state_names": list(vehicle.state_names), "state": list(map(float, t.state)),
+                "control": list(map(float, t.control)),
+                "forces": vehicle.forces(t.state, t.control)._asdict(), "poles": poles,
+                "unstable_poles": int(sum(p.real > UNSTABLE_TOL for p in poles)),
+                "marginal_poles": int(sum(abs(p.real) <= UNSTABLE_TOL for p in poles))})
+    return out
+
+
+def format_own_layout(r: dict) -> str:
+    lines = [f"Trim at V = {r['velocity']:,.1f} ft/s, h = {r['altitude']:,.1f} ft, "
+             f"gamma = {r['flight_path_angle']:g} rad", "",
+             f"  angle of attack   alpha   {r['alpha_deg']:10.4f} deg",
+             f"  elevator          delta_e {r['elevator_deg']:10.4f} deg",
+             f"  throttle          beta    {r['beta']:10.5f}",
+             f"  residual (scaled)         {r['residual']:.1e}", "",
+             "  forces: " + ", ".join(f"{k} = {v:,.1f}" for k, v in r["forces"].items()), "",
+             "  poles: " + ", ".join(f"{p.real:+.4f}{p.imag:+.4f}j" for p in r["poles"]),
+             f"  unstable poles: {r['unstable_poles']} (Re > {UNSTABLE_TOL:g}); "
+             f"marginal (|Re| <= {UNSTABLE_TOL:g}): {r['marginal_poles']}"]
+    return "\n".join(lines)
 
 
 def format_report(r: dict) -> str:
@@ -74,9 +104,12 @@ def format_report(r: dict) -> str:
 
 def run(args) -> int:
     vehicle = vehicle_from_args(args)
-    r = analyse(vehicle, args.velocity, args.altitude, args.flight_path_angle)
+    V = vehicle.params.cruise_velocity if args.velocity is None else args.velocity
+    h = vehicle.params.cruise_altitude if args.altitude is None else args.altitude
+    own = not hasattr(vehicle, "dynamic_pressure")  # a vehicle with its own layout
+    r = (analyse_own_layout if own else analyse)(vehicle, V, h, args.flight_path_angle)
     if args.json:
         print_json(r)
     else:
-        print(format_report(r))
+        print((format_own_layout if own else format_report)(r))
     return 0
