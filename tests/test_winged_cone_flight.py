@@ -251,3 +251,14 @@ def test_trim_cli_at_its_reference_condition(ghv, capsys):
     assert r["unstable_poles"] == 1  # the short period (C_M,alpha > 0 at trim)
     assert main(["trim", "--vehicle", "winged-cone", "--velocity", "8000"]) == 2
     assert "outside the model's range" in capsys.readouterr().err
+
+
+def test_a_study_of_another_vehicle_names_it():
+    from hyperftc.experiments.study_report import vehicle_text
+
+    assert vehicle_text({"claims": []}) == ""
+    assert vehicle_text({"vehicle": "paper", "vehicle_overrides": {}, "nominal_overrides": {}}) == ""
+    t = vehicle_text({"vehicle": "winged_cone", "vehicle_overrides": {}, "nominal_overrides": {}})
+    assert t.startswith("Vehicle flown: winged_cone, not the paper's")
+    t = vehicle_text({"vehicle": "paper", "vehicle_overrides": {"CD_0": 0.01}, "nominal_overrides": {}})
+    assert "paper with CD_0 = 0.01" in t

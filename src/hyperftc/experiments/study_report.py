@@ -30,9 +30,27 @@ def write(out: Path, summary: dict, sweeps: dict, figs: list) -> None:
     flown = "" if runs["flown"] is None else f"{runs['flown']:,} runs flown, "
     sub = (f"Computed in {summary['elapsed_s']:.0f} s ({flown}{runs['reused']:,} reused). "
            "Every number is computed by this run except the paper's, quoted from its Section 4.")
+    flew = vehicle_text(summary)
+    if flew:
+        sub += f" {flew}"
     atomic_write_text(out / "summary.md", markdown_report(head, secs, sub, figure_base=out),
                       make_parents=True)
     build_report(out / "report.html", head, secs, subtitle=sub)
+
+
+def vehicle_text(summary: dict) -> str:
+    """The sentence naming the vehicle flown when it is not the paper's (its claims are then
+    checked against another vehicle, as they stand), else ''."""
+    name = summary.get("vehicle")
+    over = {**(summary.get("vehicle_overrides") or {})}
+    if name in (None, "paper") and not over and not summary.get("nominal_overrides"):
+        return ""
+    what = name if isinstance(name, str) else "a vehicle given as a parameter table"
+    if over:
+        what += " with " + ", ".join(f"{k} = {v:g}" if isinstance(v, (int, float)) else f"{k} = {v}"
+                                     for k, v in sorted(over.items()))
+    return (f"Vehicle flown: {what}, not the paper's; the paper's claims are checked against it "
+            "as they stand.")
 
 
 def title(summary: dict) -> str:
