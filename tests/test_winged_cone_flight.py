@@ -262,3 +262,17 @@ def test_a_study_of_another_vehicle_names_it():
     assert t.startswith("Vehicle flown: winged_cone, not the paper's")
     t = vehicle_text({"vehicle": "paper", "vehicle_overrides": {"CD_0": 0.01}, "nominal_overrides": {}})
     assert "paper with CD_0 = 0.01" in t
+
+
+def test_analyses_on_the_flexible_layout_say_so(ghv, capsys):
+    from hyperftc.analysis.closedloop import closed_loop_poles
+    from hyperftc.cli.main import main
+
+    with pytest.raises(ConfigError, match="eleven-state layout; the winged_cone vehicle has its own"):
+        closed_loop_poles("pid", *ghv.cruise, vehicle=ghv)
+    assert main(["ceiling", "--dynamic", "--vehicle", "winged-cone"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("hyperftc: error: the dynamic ceiling") and "internal" not in err[-1]
+    assert main(["ceiling", "--vehicle", "winged-cone", "--json"]) == 0  # the static one flies it
+    r = json.loads(capsys.readouterr().out)
+    assert r["static_ceiling"] == pytest.approx(1 - abs(ghv.trim().delta_e) / math.radians(20.0), abs=1e-6)

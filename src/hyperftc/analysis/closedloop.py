@@ -16,7 +16,7 @@ import numpy as np
 
 from hyperftc.faults.actuators import actuator_table
 from hyperftc.simulation import loop
-from hyperftc.vehicle.model import Vehicle
+from hyperftc.vehicle.model import Vehicle, require_flexible
 from hyperftc.vehicle.parameters import N_STATES, STATE_NAMES
 
 
@@ -34,6 +34,7 @@ def closed_loop_poles(controller="pid", velocity: float = 8000.0, altitude: floa
     from hyperftc.simulation.simulate import get_controller
 
     vehicle = Vehicle() if vehicle is None else vehicle
+    require_flexible(vehicle, "the closed-loop poles")
     ctrl = get_controller(controller)
     tr = vehicle.trim(velocity, altitude)
     p = vehicle.packed

@@ -200,9 +200,10 @@ def dynamic_ceiling(scenario="cruise", conditions="realistic", onset: float = 50
     """
     from hyperftc.conditions import as_conditions
     from hyperftc.errors import ConfigError
-    from hyperftc.vehicle.model import Vehicle
+    from hyperftc.vehicle.model import Vehicle, require_flexible
 
     vehicle = Vehicle() if vehicle is None else vehicle
+    require_flexible(vehicle, "the dynamic ceiling (its optimal-control transcription)")
     if not (isinstance(resolution, (int, float)) and 0 < resolution <= 0.5):
         raise ConfigError(f"resolution must be in (0, 0.5], got {resolution!r}")
     cond = as_conditions(conditions)

@@ -71,7 +71,7 @@ from hyperftc.faults.actuators import (
 from hyperftc.faults.models import CHANNELS, pack_faults, parse_faults
 from hyperftc.simulation import loop
 from hyperftc.vehicle.dynamics import rk4_step
-from hyperftc.vehicle.model import Vehicle
+from hyperftc.vehicle.model import Vehicle, require_flexible
 from hyperftc.vehicle.parameters import N_STATES
 
 CUTS = ("actuator", "plant")
@@ -431,9 +431,7 @@ def broken_loop(controller="pid", scenario="cruise", faults=(), t_op: float = 0.
         raise ConfigError("the linear margins do not model a sensor lag "
                           f"(sensors.time_constant = {cond.sensors.time_constant:g} s)")
     vehicle = Vehicle() if vehicle is None else vehicle
-    if not isinstance(vehicle, Vehicle):
-        raise ConfigError(f"the linear margins are built on the flexible vehicle's layout; "
-                          f"the {type(vehicle).__name__} vehicle has its own (use the nonlinear margins)")
+    require_flexible(vehicle, "the linear loop (linear margins)")
     scen = get_scenario(scenario, vehicle)
     nominal = cond.controller_model(vehicle if nominal is None else nominal)
     k = check_time(t_op, dt) if t_op > 0 else 0

@@ -100,7 +100,9 @@ class RecoveryProblem:
                  criteria: Criteria = Criteria(), settings: RecoverySettings = RecoverySettings(),
                  dt: float = 0.01, n_sub: int = 1, bounds=(20.0, 5000.0, 2000.0), jit: bool = False):
         from hyperftc.conditions import as_conditions
+        from hyperftc.vehicle.model import require_flexible
 
+        require_flexible(vehicle, "the recovery problem (dynamic ceiling)")
         self.vehicle = vehicle
         self.scenario = get_scenario(scenario, vehicle)
         self.conditions = as_conditions(conditions)

@@ -130,6 +130,17 @@ class Vehicle:
         return x, u
 
 
+def require_flexible(vehicle, what: str) -> None:
+    """One line (ConfigError) when ``vehicle`` is not the flexible vehicle's layout, for the
+    analyses written on it (``what``: the linear margins, the dynamic ceiling...)."""
+    if not isinstance(vehicle, Vehicle):
+        from hyperftc.errors import ConfigError
+
+        name = describe(vehicle.params)[0] if hasattr(vehicle, "params") else type(vehicle).__name__
+        raise ConfigError(f"{what} is built on the flexible vehicle's eleven-state layout; the {name} "
+                          f"vehicle has its own (docs/winged_cone.md §9)")
+
+
 def deg(rad: float) -> float:
     return math.degrees(rad)
 
