@@ -651,7 +651,9 @@ def test_full_disk_is_one_line_and_leaves_no_torn_file(full_disk, tmp_path):
     p = _cli(["simulate", "--duration", "5", "--out", str(full_disk / "x.nc"),
               "--plot", str(full_disk / "x.png")], tmp_path)
     assert p.returncode == 2, (p.returncode, p.stderr[-500:])
-    assert p.stderr.count("\n") == 1 and "no space left" in p.stderr, p.stderr
+    # the run flies first: on a cold cache its loop's one compile notice comes before the error
+    lines = [ln for ln in p.stderr.splitlines() if not ln.startswith("hyperftc: compiling the closed loop")]
+    assert len(lines) == 1 and "no space left" in lines[0], p.stderr
     assert os.listdir(full_disk) == []
     # a run store: filled to the last byte, then an append fails whole
     store = RunStore(full_disk / "s.jsonl")
