@@ -17,7 +17,9 @@ pytest.importorskip("casadi")
 def test_no_shipped_controller_beats_the_dynamic_ceiling():
     """No shipped controller tolerates a loss on the sweeps' grid (0.05) above the shipped
     dynamic ceiling of its conditions, in either scenario, under any preset: every
-    controller is a command history, and the ceiling is the best one's."""
+    controller is a command history, and the ceiling is the best one the optimiser found
+    (a lower bound on the true limit, tight to about 0.01: docs/ceiling.md §7), so a shipped
+    controller 0.05 above it would show the ceiling wrong."""
     from hyperftc.controllers.registry import available
     from hyperftc.experiments.ceilings import load
     from hyperftc.experiments.sweep import run_sweep

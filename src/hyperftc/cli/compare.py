@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from hyperftc.cli.common import add_vehicle_options, int_at_least, print_json, vehicle_fields
+from hyperftc.cli.common import add_vehicle_options, finite_float, int_at_least, print_json, vehicle_fields
 from hyperftc.experiments.compare import MC_RUNS
 
 
@@ -21,6 +21,12 @@ def register(sub) -> None:
                    help=f"runs of the Monte Carlo column (0: skip it; default {MC_RUNS}, as in "
                         "the report)")
     p.add_argument("--no-margins", action="store_true", help="skip the time-delay margin column")
+    p.add_argument("--refine", type=finite_float, default=0.01, metavar="STEP",
+                   help="refine each row's largest tolerated loss to this step, held in every "
+                        "noise realisation (default 0.01, the dynamic ceiling's resolution; 0: the "
+                        "0.05 grid alone)")
+    p.add_argument("--replicates", type=int_at_least(1), default=3,
+                   help="noise realisations a refined loss must hold in (default 3)")
     p.add_argument("--workers", type=int_at_least(1), default=None, help="processes (default: all cores)")
     p.add_argument("--json", action="store_true", help="print the table as JSON")
     add_vehicle_options(p)
@@ -32,7 +38,8 @@ def run(args) -> int:
     from hyperftc.progress import say
 
     settings = CompareSettings(mc_runs=args.mc_runs, monte_carlo=args.mc_runs > 0,
-                               margins=not args.no_margins)
+                               margins=not args.no_margins, refine=args.refine,
+                               replicates=args.replicates)
     from hyperftc.simulation.batch import Case
 
     base = Case(**vehicle_fields(args))
@@ -69,6 +76,7 @@ def format_table(res: dict) -> str:
              + (" with overrides" if res.get("vehicle_overrides") else ""),
              "dynamic ceiling: " + ", ".join(f"{s} {f(dyn.get(s), '.2f')}" for s in ("cruise", "maneuver"))
              + " (- : not computed for these conditions; hyperftc ceiling --dynamic)",
+             _resolution_line(res.get("settings") or {}),
              f"{'controller':<12}{'cruise':>8}{'manoeuvre':>11}{'of ceiling':>12}{'delay s':>9}"
              f"{'rate dps':>10}{'MC success':>12}"]
     mc_runs = (res.get("settings") or {}).get("mc_runs")
@@ -87,3 +95,10 @@ def format_table(res: dict) -> str:
         lines.append(f"MC success: of {mc_runs} uncertain plants with a random loss (docs/compare.md)")
     lines += [w["sentence"] for w in res["winner"].values()]
     return "\n".join(lines)
+
+
+def _resolution_line(settings: dict) -> str:
+    if not settings.get("refine"):
+        return "largest tolerated loss on the grid " + str(settings.get("losses", ""))
+    return (f"largest tolerated loss at {settings['refine']:g}, held in each of "
+            f"{settings.get('replicates', 1)} noise realisations (one without noise)")

@@ -31,6 +31,11 @@ def register(sub) -> None:
                    help="a registered controller, e.g. pid, pid-tuned, indi, mrac, l1-paper, l1 "
                         "(repeatable; default pid and l1)")
     p.add_argument("--loss", default="0:1:0.05", help="START:STOP:STEP or a list a,b,c (default 0:1:0.05)")
+    p.add_argument("--refine", type=finite_float, default=0.0, metavar="STEP",
+                   help="refine each controller's largest tolerated loss to this step, e.g. 0.01, "
+                        "held in every noise realisation (default 0: the grid alone)")
+    p.add_argument("--replicates", type=int_at_least(1), default=3,
+                   help="noise realisations a refined loss must hold in (default 3)")
     p.add_argument("--onset", type=finite_float, default=50.0, help="fault onset, s (default 50)")
     p.add_argument("--duration", type=finite_float, default=None, help="s (default 500)")
     p.add_argument("--settle", type=finite_float, default=20.0,
@@ -99,7 +104,7 @@ def check_study(scenario: str, controllers, loss: str, onset: float, duration, s
 
 def run(args) -> int:
     from hyperftc.experiments.store import RunStore
-    from hyperftc.experiments.sweep import Criteria, run_sweep, save_sweep
+    from hyperftc.experiments.sweep import Criteria, check_refine, run_sweep, save_sweep
 
     controllers = args.controller or ["pid", "l1"]
     criteria = Criteria(V_tol=args.velocity_tol, h_tol=args.altitude_tol, settle=args.settle,
@@ -110,6 +115,7 @@ def run(args) -> int:
 
     base = Case(**vehicle_fields(args))
     check_run_count(len(controllers) * grid_size(args.loss), args.max_runs, "sweep", None)
+    check_refine(args.refine)
     name, duration, losses = check_study(args.scenario, controllers, args.loss, args.onset,
                                          args.duration, args.settle, conditions, args.fault,
                                          base=base)
@@ -124,7 +130,8 @@ def run(args) -> int:
                     f" ({len(controllers)} controller(s) x {len(losses)} loss(es))")
     res = run_sweep(args.scenario, controllers, losses, args.onset,
                     duration, criteria, args.workers, store=store, progress=True,
-                    conditions=conditions, faults=args.fault, base=base)
+                    conditions=conditions, faults=args.fault, base=base, refine=args.refine,
+                    replicates=args.replicates)
     if args.out:
         path = save_sweep(res, args.out)
         plot = Path(args.out) / f"fault_tolerance_{res['scenario']}.png"
@@ -141,6 +148,8 @@ def run(args) -> int:
         for name, c in res["controllers"].items():
             out["controllers"][name] = {
                 "max_tolerated_loss": c["max_tolerated_loss"],
+                **({"max_tolerated_loss_refined": c["max_tolerated_loss_refined"],
+                    "refined": c["refined"]} if "refined" in c else {}),
                 "gap_to_ceiling": c.get("gap_to_ceiling"),
                 "runs": [{"loss": n, "class": c["class"][i], "status": c["status"][i],
                           "t_end": c["t_end"][i],
@@ -162,7 +171,16 @@ def run(args) -> int:
     from hyperftc.reports.phrasing import value_text
 
     for c in names:
-        print(f"largest tolerated loss, {c}: {value_text(res['controllers'][c]['max_tolerated_loss'])}")
+        row = res["controllers"][c]
+        fine = ""
+        if "refined" in row:
+            r = res["refine"]
+            fine = (f"; at {r['step']:g}, held in all {r['realisations']} noise realisation(s): "
+                    f"{value_text(row['max_tolerated_loss_refined'])}"
+                    + (" (probes: " + ", ".join(f"{p['loss']:g} held in {p['held_in']}"
+                                                for p in row["refined"]["probes"]) + ")"
+                       if row["refined"]["probes"] else ""))
+        print(f"largest tolerated loss, {c}: {value_text(row['max_tolerated_loss'])}{fine}")
     if args.out:
         print(f"written {path} and {plot}")
     return status

@@ -5,7 +5,8 @@ closed-loop reference model, the paper's L1 design and the redesigned L1); colum
 measured under one set of flight conditions:
 
 * the largest tolerated elevator loss per scenario (the sweep, 0 to 0.6 in steps of 0.05,
-  onset 50 s; ``hyperftc.experiments.sweep``);
+  onset 50 s, each row's bracket then flown at 0.01, the dynamic ceiling's resolution;
+  ``hyperftc.experiments.sweep``);
 * the time-delay margin at no fault (the nonlinear closed loop, an added delay on both
   channels, ``hyperftc.analysis.margins``), the smaller over the two scenarios;
 * the elevator rate rms and high-frequency fraction of a fault-free run, the larger over
@@ -46,6 +47,8 @@ class CompareSettings:
     """What the table measures (defaults as in the module docstring)."""
 
     losses: str = "0:0.6:0.05"
+    refine: float | None = 0.01  # each row's largest loss refined to this step (None: the grid's)
+    replicates: int = 3  # noise realisations a refined loss must hold in
     onset: float = 50.0
     duration: float | None = None  # s, default each scenario's (500 s)
     delay_tol: float = 0.005  # s, resolution of the delay margin (the plant step)
@@ -60,6 +63,12 @@ class CompareSettings:
         if isinstance(self.mc_runs, bool) or not isinstance(self.mc_runs, int) \
                 or not 0 <= self.mc_runs <= 100_000:
             raise ConfigError(f"mc_runs must be a whole number in [0, 100,000], got {self.mc_runs!r}")
+        from hyperftc.experiments.sweep import check_refine
+
+        object.__setattr__(self, "refine", check_refine(self.refine))
+        r = self.replicates
+        if isinstance(r, bool) or not isinstance(r, int) or not 1 <= r <= 100:
+            raise ConfigError(f"replicates must be a whole number in [1, 100], got {r!r}")
 
 
 def _margin_settings(settings: CompareSettings):
@@ -78,7 +87,12 @@ def planned_runs(settings: CompareSettings | None = None,
     from hyperftc.experiments.sweep import loss_grid
 
     st = CompareSettings() if settings is None else settings
-    n = len(SCENARIOS) * n_controllers * (len(loss_grid(st.losses)) + 1)  # sweeps, nominal runs
+    grid = loss_grid(st.losses)
+    n = len(SCENARIOS) * n_controllers * (len(grid) + 1)  # sweeps, nominal runs
+    if st.refine and len(grid) > 1:  # the bisections: probes x realisations
+        step = max(b - a for a, b in zip(sorted(grid), sorted(grid)[1:]))
+        probes = int(math.ceil(math.log2(max(2.0 * step / st.refine, 2.0))))
+        n += len(SCENARIOS) * n_controllers * probes * st.replicates
     if st.margins:
         n += count_runs(len(SCENARIOS) * n_controllers, _margin_settings(st))
     return n + (n_controllers * st.mc_runs if st.monte_carlo else 0)
@@ -264,7 +278,7 @@ def _compare(conditions, controllers, settings, workers, progress, log, store, b
     flown = list(specs.values())
     sweeps = {s: run_sweep(s, flown, settings.losses, settings.onset, settings.duration,
                            workers=workers, store=store, progress=progress, conditions=cond,
-                           base=base)
+                           base=base, refine=settings.refine, replicates=settings.replicates)
               for s in SCENARIOS}
     with work("nominal runs"):
         nominal = _nominal_runs(specs, cond, settings, workers, store, base)
@@ -285,8 +299,9 @@ def _compare(conditions, controllers, settings, workers, progress, log, store, b
         nm = nominal[c]
         rates = [nm[s].get("elevator_rate_rms_dps", math.nan) for s in SCENARIOS]
         r = {
-            "max_tolerated_loss": {s: sweeps[s]["controllers"][c]["max_tolerated_loss"]
-                                   for s in SCENARIOS},
+            "max_tolerated_loss": {s: _largest(sweeps[s]["controllers"][c]) for s in SCENARIOS},
+            "max_tolerated_loss_grid": {s: sweeps[s]["controllers"][c]["max_tolerated_loss"]
+                                        for s in SCENARIOS},
             "elevator_rate_rms_dps": float(np.nanmax(rates)) if np.isfinite(rates).any() else None,
             "elevator_rate_rms_dps_by_scenario": dict(zip(SCENARIOS, rates)),
             "elevator_hf_fraction": max(nm[s].get("elevator_hf_fraction", 0.0) for s in SCENARIOS),
@@ -321,6 +336,11 @@ def _compare(conditions, controllers, settings, workers, progress, log, store, b
     return {"conditions": cond_name, **record, "settings": dataclasses.asdict(settings),
             "ceilings": ceilings, "dynamic_ceilings": dynamic, "controllers": rows,
             "winner": winners}
+
+
+def _largest(row: dict) -> float | None:
+    """A sweep row's largest tolerated loss: refined where its bracket was flown."""
+    return row.get("max_tolerated_loss_refined", row["max_tolerated_loss"])
 
 
 def dynamic_ceilings(conditions, onset: float = 50.0, vehicle: str | None = "paper") -> dict:

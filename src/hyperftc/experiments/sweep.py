@@ -12,7 +12,10 @@ after the fault onset and lasts to the end of the run, as
 
 The largest tolerated loss is the largest n such that every loss on the grid up to n
 is tolerated (the paper's "maximum fault rate the controller can tolerate"); the
-largest loss tolerated anywhere on the grid is reported beside it.
+largest loss tolerated anywhere on the grid is reported beside it.  With ``refine`` a
+finer step, ``max_tolerated_loss_refined`` is the largest loss on that step, between one
+grid step below the grid's answer and the next grid loss, that is tolerated in every one
+of ``replicates`` noise realisations, found by bisection (docs/compare.md, "Resolution").
 """
 
 from __future__ import annotations
@@ -87,8 +90,13 @@ def run_sweep(scenario: str = "cruise", controllers: Sequence = ("pid", "l1"),
               duration: float | None = None, criteria: Criteria = Criteria(),
               workers: int | None = None, store=None, progress: bool = True, dt: float = 0.01,
               ceiling: bool = True, conditions=None, faults: Sequence[str] = (),
-              vehicle=None, base: Case | None = None) -> dict:
+              vehicle=None, base: Case | None = None, refine: float | None = None,
+              replicates: int = 3) -> dict:
     """Sweep elevator loss for each controller; returns per-loss classes and metrics.
+
+    ``refine`` (e.g. 0.01): each controller's largest tolerated loss on that finer step,
+    held in each of ``replicates`` noise realisations (``max_tolerated_loss_refined``,
+    ``refined``; one realisation under conditions without noise).
 
     ``conditions`` are the flight conditions of every run (None = ``ideal``), ``faults``
     extra faults of every run beside the swept loss; ``vehicle`` (a packaged name, data
@@ -106,6 +114,9 @@ def run_sweep(scenario: str = "cruise", controllers: Sequence = ("pid", "l1"),
     if not 0 <= onset < duration:
         raise ConfigError(f"fault onset {onset:g} s must be within the run (0 to {duration:g} s)")
     losses = loss_grid(losses)
+    refine = check_refine(refine)
+    if isinstance(replicates, bool) or not isinstance(replicates, int) or not 1 <= replicates <= 100:
+        raise ConfigError(f"replicates must be a whole number in [1, 100], got {replicates!r}")
     controllers = list(controllers)
     names = [_name(c) for c in controllers]
     if len(set(names)) != len(names):
@@ -144,6 +155,9 @@ def run_sweep(scenario: str = "cruise", controllers: Sequence = ("pid", "l1"),
             "max_tolerated_anywhere": max((n for n, c in zip(losses, cls) if c == "tolerated"),
                                           default=None),
         }
+    if refine:
+        _refine(out, scen.name, controllers, names, losses, refine, replicates, onset, duration,
+                criteria, dt, conditions, extra, base, store, workers, progress)
     if ceiling:
         from hyperftc.analysis.ceiling import loss_ceiling
         from hyperftc.simulation.batch import build_vehicles
@@ -158,6 +172,97 @@ def run_sweep(scenario: str = "cruise", controllers: Sequence = ("pid", "l1"),
 
 
 _f = float_or_nan
+
+
+def check_refine(refine) -> float | None:
+    """``refine`` as a step in (0, 0.5], or None (0 and None: no refinement)."""
+    if refine is None or (not isinstance(refine, bool) and isinstance(refine, (int, float))
+                          and refine == 0):
+        return None
+    if isinstance(refine, bool) or not isinstance(refine, (int, float)) \
+            or not (math.isfinite(refine) and 0.0 < refine <= 0.5):
+        raise ConfigError(f"the loss refinement step must be in (0, 0.5], got {refine!r}")
+    return float(refine)
+
+
+def bracket(losses: Sequence[float], best: float | None, step: float) -> list[float]:
+    """The fine lattice a refinement searches: from one grid step below ``best`` (the
+    largest tolerated grid loss) to the next grid loss above it, at ``step``; empty when
+    nothing is tolerated.  When ``best`` is the grid's top the lattice ends at it."""
+    grid = sorted(float(n) for n in losses)
+    if best is None:
+        return []
+    below = [n for n in grid if n < best - 1e-12]
+    above = [n for n in grid if n > best + 1e-12]
+    lo = below[-1] if below else best
+    hi = above[0] if above else best
+    k = int(round((hi - lo) / step))
+    return [round(lo + i * step, 10) for i in range(k + 1) if lo + i * step <= hi + 1e-9]
+
+
+def _refine(out, scenario, controllers, names, losses, step, replicates, onset, duration,
+            criteria, dt, conditions, extra, base, store, workers, progress):
+    """Each controller's largest loss on the fine lattice held in every noise realisation,
+    by a bisection between one grid step below its largest tolerated grid loss (taken as
+    held) and the next grid loss (not held); every probe is flown in ``replicates``
+    realisations, the first the grid's own (docs/compare.md, "Resolution")."""
+    from hyperftc.conditions import as_conditions
+    from hyperftc.progress import work
+
+    cond = as_conditions(conditions)
+    seed0 = int(cond.sensors.seed or 0)
+    seeds = [None] + [seed0 + 1000 * k for k in range(1, replicates)] if cond.noise_sigmas() else [None]
+    known = {}  # (controller, loss, realisation) -> tolerated
+    for name in names:
+        row = out["controllers"][name]
+        for n, c in zip(losses, row["class"]):
+            known[(name, round(float(n), 10), 0)] = c == "tolerated"
+    state = {}
+    for name in names:
+        best = out["controllers"][name]["max_tolerated_loss"]
+        lattice = bracket(losses, best, step)
+        if not lattice:
+            continue
+        hi = len(lattice) - 1 if lattice[-1] > best + 1e-12 else len(lattice)  # len: above the top
+        state[name] = {"lattice": lattice, "lo": 0, "hi": hi, "probes": []}
+    spec = dict(zip(names, controllers))
+    with work(f"sweep {scenario}: refining at {step:g}", show=progress):
+        while True:
+            probes = {name: (st["lo"] + st["hi"]) // 2 for name, st in state.items()
+                      if st["hi"] - st["lo"] > 1}
+            if not probes:
+                break
+            todo, keys = [], []
+            for name, i in probes.items():
+                n = state[name]["lattice"][i]
+                for k, seed in enumerate(seeds):
+                    if (name, n, k) in known:
+                        continue
+                    for case in sweep_cases(scenario, [spec[name]], [n], onset, duration, criteria,
+                                            dt, conditions, extra, base):
+                        todo.append(case if seed is None else dataclasses.replace(case, seed=seed))
+                        keys.append((name, n, k))
+            if todo:
+                rows, reused = run_stored(todo, store, workers, progress,
+                                          lambda c, r: {**r, "tag": dict(c.tag), "scenario": scenario})
+                out["reused"] += reused
+                for key, r in zip(keys, rows):
+                    known[key] = judge(r, criteria) == "tolerated"
+            for name, i in probes.items():
+                st = state[name]
+                n = st["lattice"][i]
+                held = all(known[(name, n, k)] for k in range(len(seeds)))
+                st["probes"].append({"loss": n, "held": held,
+                                     "held_in": sum(known[(name, n, k)] for k in range(len(seeds)))})
+                st["lo" if held else "hi"] = i
+    for name in names:
+        row = out["controllers"][name]
+        st = state.get(name)
+        row["max_tolerated_loss_refined"] = (row["max_tolerated_loss"] if st is None
+                                             else st["lattice"][st["lo"]])
+        row["refined"] = {"probes": [] if st is None else st["probes"]}
+    out["refine"] = {"step": step, "realisations": len(seeds),
+                     "seeds": [seed0 if s is None else s for s in seeds]}
 
 
 def save_sweep(result: dict, folder: str | Path) -> Path:

@@ -56,15 +56,17 @@ from hyperftc.vehicle.terms import control_terms, thrust_pitch
 # --- layout of one scalar L1 loop (parameters) -----------------------------------------
 LOOP_PARAMS = declare("L1LoopParams", (
     "K", "P", "EAD", "PHI", "G_SIG", "G_OM", "LO_SIG", "LO_OM", "HI_SIG", "HI_OM", "EPS", "LAW",
-    "PWC", "ORDER", "A1", "F11", "F12", "F21", "F22", "G1", "G2", "COMP", "ASIG", "THR"))
+    "PWC", "ORDER", "A1", "F11", "F12", "F21", "F22", "G1", "G2", "COMP", "ASIG", "THR", "JUMP",
+    "JUMP_N"))
 (LP_K, LP_P, LP_EAD, LP_PHI, LP_G_SIG, LP_G_OM, LP_LO_SIG, LP_LO_OM, LP_HI_SIG, LP_HI_OM, LP_EPS,
  LP_LAW, LP_PWC, LP_ORDER, LP_A1, LP_F11, LP_F12, LP_F21, LP_F22, LP_G1, LP_G2, LP_COMP,
- LP_ASIG, LP_THR) = entries(LOOP_PARAMS)
+ LP_ASIG, LP_THR, LP_JUMP, LP_JUMP_N) = entries(LOOP_PARAMS)
 LOOP_P = LOOP_PARAMS.END
 # --- layout of one scalar L1 loop (state) ----------------------------------------------
 LOOP_STATE = declare("L1LoopState", ("XHAT", "SIG", "OM", "Z", "ZD", "CHI", "UPREV", "SIGF", "UBL",
-                                     "GAIN"))
-(LS_XHAT, LS_SIG, LS_OM, LS_Z, LS_ZD, LS_CHI, LS_UPREV, LS_SIGF, LS_UBL, LS_GAIN) = entries(LOOP_STATE)
+                                     "GAIN", "JUMP_COUNT"))
+(LS_XHAT, LS_SIG, LS_OM, LS_Z, LS_ZD, LS_CHI, LS_UPREV, LS_SIGF, LS_UBL, LS_GAIN,
+ LS_JUMP_COUNT) = entries(LOOP_STATE)
 LOOP_S = LOOP_STATE.END
 # the blocks read these entries as contiguous slices
 assert LP_G_OM == LP_G_SIG + 1 and LP_G2 == LP_F11 + LOWPASS2_NCOEF - 1
@@ -104,6 +106,11 @@ class L1Loop:
     eps: float = 0.1  # projection tolerance
     compensator_bandwidth: float = 20.0  # rad/s, filter on sigma_hat for the explicit compensator
     compensator_threshold: float = 0.0  # > 0: event-triggered compensator (jump when |change| > this)
+    #: > 0: the continuous compensator's loss detector: when sigma_hat lies more than this
+    #: below sigma_bar for ``compensator_jump_samples`` samples in a row, sigma_bar jumps to
+    #: sigma_hat (docs/control.md, Sec. 8, "The loss detector")
+    compensator_jump: float = 0.0
+    compensator_jump_samples: int = 2
 
     def __post_init__(self):
         check_fields(self, "L1 loop")
@@ -112,8 +119,12 @@ class L1Loop:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ConfigError(f"L1 loop parameter {name} must be positive, got {v!r}")
-        if not (math.isfinite(self.compensator_threshold) and self.compensator_threshold >= 0):
-            raise ConfigError("compensator_threshold must be >= 0")
+        for name in ("compensator_threshold", "compensator_jump"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
+                raise ConfigError(f"{name} must be >= 0")
+        n = self.compensator_jump_samples
+        if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= 100:
+            raise ConfigError(f"compensator_jump_samples must be a whole number in [1, 100], got {n!r}")
         if self.filter_order not in (1, 2):
             raise ConfigError(f"filter_order must be 1 or 2, got {self.filter_order!r}")
         for name in ("sigma_bounds", "omega_bounds"):
@@ -149,6 +160,8 @@ class L1Loop:
         cp[base + LP_COMP] = comp
         cp[base + LP_ASIG] = lowpass1_coeff(self.compensator_bandwidth, dt)
         cp[base + LP_THR] = self.compensator_threshold
+        cp[base + LP_JUMP] = self.compensator_jump
+        cp[base + LP_JUMP_N] = self.compensator_jump_samples
 
 
 @register
@@ -178,6 +191,12 @@ class L1(Controller):
     #: share of the pitch demand the saturated elevator cannot deliver that is asked of the
     #: thrust moment z_T T through phi (0: elevator only, the paper's; docs/control.md, Sec. 8)
     thrust_allocation: float = 0.0
+    #: the known-loss oracle (``compensation="known"``) learns the loss ``known_latency`` s
+    #: after its onset (until then it flies uncompensated, its adaptive channel acting) and
+    #: is told ``known_scale`` times it: what an estimator must achieve, measured
+    #: (docs/control.md, Sec. 8, "The identification budget")
+    known_latency: float = 0.0
+    known_scale: float = 1.0
     guidance: Guidance = Guidance()
 
     #: what a tuner may search (docs/tuning.md): the loops' poles, filters, compensator, rates
@@ -212,6 +231,12 @@ class L1(Controller):
         a = self.thrust_allocation
         if isinstance(a, bool) or not isinstance(a, (int, float)) or not 0.0 <= a <= 1.0:
             raise ConfigError(f"thrust_allocation must be a number in [0, 1], got {a!r}")
+        for name, lo in (("known_latency", 0.0), ("known_scale", None)):
+            v = getattr(self, name)
+            if (isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v)
+                    or (v < 0.0 if lo is not None else v <= 0.0)):
+                raise ConfigError(f"{name} must be a finite number {'>= 0' if lo is not None else '> 0'}"
+                                  f", got {v!r}")
         if self.velocity_compensation == "known":
             raise ConfigError("velocity_compensation='known' is not supported (no phi-loss oracle)")
 
@@ -228,8 +253,8 @@ class L1(Controller):
                 raise ConfigError("compensation='known' supports one elevator loss fault")
             if losses:
                 f = losses[0]
-                cp[P_KNOWN_N] = f.value
-                cp[P_KNOWN_ON] = f.onset
+                cp[P_KNOWN_N] = f.value * self.known_scale
+                cp[P_KNOWN_ON] = f.onset + self.known_latency
                 cp[P_KNOWN_OFF] = math.inf if f.end is None else f.end
         lo, hi = nominal.params.delta_e_limits
         V0, Vc, Q0, Qc, G0, Ga, de_eq, _ = control_terms(x0, u0[0], lo, hi, nominal.packed)
@@ -268,6 +293,8 @@ def l1_loop(cp, b, cs, s, e, u_bl, eff_div):
                 cs[s + LS_SIGF] = sig
         else:
             cs[s + LS_SIGF] = lowpass1_step(cs[s + LS_SIGF], sig, cp[b + LP_ASIG])
+            if cp[b + LP_JUMP] > 0.0:
+                loss_detector(cp, b, cs, s, sig)
         sig_bar = cs[s + LS_SIGF]
     inv_eff = 1.0 / (1.0 + sig_bar)
     sig_f = (sig - sig_bar) * inv_eff
@@ -287,6 +314,21 @@ def l1_loop(cp, b, cs, s, e, u_bl, eff_div):
     elif comp == 1.0:
         u = u / eff_div
     return u
+
+
+@kernel(inline=True)
+def loss_detector(cp, b, cs, s, sig):
+    """The continuous compensator's loss detector: sigma_hat more than the threshold below
+    the filtered sigma_bar for the given number of samples in a row is a loss, and
+    sigma_bar jumps to sigma_hat (a step loss is seen within samples; the 4 rad/s filter
+    alone answers it in a quarter of a second)."""
+    if sig - cs[s + LS_SIGF] < -cp[b + LP_JUMP]:
+        cs[s + LS_JUMP_COUNT] += 1.0
+    else:
+        cs[s + LS_JUMP_COUNT] = 0.0
+    if cs[s + LS_JUMP_COUNT] >= cp[b + LP_JUMP_N]:
+        cs[s + LS_SIGF] = sig
+        cs[s + LS_JUMP_COUNT] = 0.0
 
 
 @kernel(inline=True)
