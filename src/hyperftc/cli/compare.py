@@ -76,7 +76,7 @@ def format_table(res: dict) -> str:
              + (" with overrides" if res.get("vehicle_overrides") else ""),
              "dynamic ceiling: " + ", ".join(f"{s} {f(dyn.get(s), '.2f')}" for s in ("cruise", "maneuver"))
              + " (- : not computed for these conditions; hyperftc ceiling --dynamic)",
-             _resolution_line(res.get("settings") or {}),
+             _resolution_line(res.get("settings") or {}, res.get("refine")),
              f"{'controller':<12}{'cruise':>8}{'manoeuvre':>11}{'of ceiling':>12}{'delay s':>9}"
              f"{'rate dps':>10}{'MC success':>12}"]
     mc_runs = (res.get("settings") or {}).get("mc_runs")
@@ -97,8 +97,10 @@ def format_table(res: dict) -> str:
     return "\n".join(lines)
 
 
-def _resolution_line(settings: dict) -> str:
-    if not settings.get("refine"):
+def _resolution_line(settings: dict, refine: dict | None) -> str:
+    if not settings.get("refine") or not refine:
         return "largest tolerated loss on the grid " + str(settings.get("losses", ""))
-    return (f"largest tolerated loss at {settings['refine']:g}, held in each of "
-            f"{settings.get('replicates', 1)} noise realisations (one without noise)")
+    n = refine["realisations"]
+    return (f"largest tolerated loss at {refine['step']:g}, held in "
+            + (f"each of {n} sensor-noise realisations (seeds " + ", ".join(map(str, refine["seeds"]))
+               + ")" if n > 1 else "the one realisation (no sensor noise)"))

@@ -334,8 +334,8 @@ def _compare(conditions, controllers, settings, workers, progress, log, store, b
     winners = {s: winner(rows, s, cond_name, dynamic[s], ceilings[s], scenario_text(s, plant))
                for s in SCENARIOS}
     return {"conditions": cond_name, **record, "settings": dataclasses.asdict(settings),
-            "ceilings": ceilings, "dynamic_ceilings": dynamic, "controllers": rows,
-            "winner": winners}
+            "refine": sweeps[SCENARIOS[0]].get("refine"), "ceilings": ceilings,
+            "dynamic_ceilings": dynamic, "controllers": rows, "winner": winners}
 
 
 def _largest(row: dict) -> float | None:

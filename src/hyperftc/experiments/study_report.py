@@ -276,8 +276,12 @@ def _compare_table(table: dict) -> dict:
                      "not run" if not mc else f"{100 * mc['success_rate']:.0f} % "
                      f"({100 * mc['interval'][0]:.0f}-{100 * mc['interval'][1]:.0f} %)",
                      (r.get("tuning") or {}).get("budget", "not tuned")])
+    ref = table.get("refine")
+    res = ("losses on the 0.05 grid" if not ref else
+           f"losses to {ref['step']:g}, held in each of {ref['realisations']} sensor-noise "
+           "realisations" if ref["realisations"] > 1 else f"losses to {ref['step']:g}")
     return {"caption": f"Every controller on the same cases, {table['conditions']} conditions "
-                       f"(losses: {NONE_LOSS}; delay margin none: the run fails with no added "
+                       f"({res}; {NONE_LOSS}; delay margin none: the run fails with no added "
                        "delay)", "columns": cols, "rows": rows, "dash": "not measured"}
 
 
