@@ -87,7 +87,7 @@ def format_table(res: dict) -> str:
         frac = "/".join(f(None if fr.get(s) is None else 100 * fr[s], ".0f") for s in ("cruise", "maneuver"))
         lines.append(f"{name:<12}{f(r['max_tolerated_loss']['cruise'], '.2f'):>8}"
                      f"{f(r['max_tolerated_loss']['maneuver'], '.2f'):>11}"
-                     f"{frac + ' %':>12}"
+                     f"{(frac + ' %' if frac != '-/-' else '-'):>12}"
                      f"{f(r.get('time_delay_margin_s'), '.3f'):>9}"
                      f"{f(r.get('elevator_rate_rms_dps'), '.1f'):>10}"
                      f"{mc_text:>12}")
