@@ -32,3 +32,21 @@ def test_knowing_the_loss_later_costs_it():
 def test_budget_input_is_checked(kw):
     with pytest.raises(ConfigError):
         identification_budget(**{"losses": (0.3,), "seeds": (1,), "onsets": (40.0,), **kw})
+
+
+def test_budget_cli(capsys):
+    """The command: counts as JSON for a tiny table; bad input refused in one line, exit 2."""
+    import json
+
+    from hyperftc.cli.main import main
+
+    assert main(["budget", "--loss", "0.2", "--seeds", "1", "--onsets", "1", "--after", "25",
+                 "--controller", "l1", "--json", "--workers", "1"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["realisations"] == 1 and out["losses"] == [0.2]
+    assert set(out["held"]) == {"oracle, latency 0", "oracle, latency 20 ms", "oracle, latency 50 ms", "l1"}
+    assert out["held"]["oracle, latency 0"] == [1]  # a 0.2 loss known at once is held
+    for bad in (["--scenario", "nope"], ["--loss", "1.5"], ["--controller", "zzz"], ["--after", "5"]):
+        assert main(["budget", *bad]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1, err

@@ -10,7 +10,7 @@ from hyperftc.errors import HyperftcError
 from hyperftc.fileio import one_line
 
 COMMANDS = ["trim", "simulate", "l1-check", "sweep", "reproduce", "montecarlo", "tune", "margins", "compare",
-            "ceiling"]
+            "ceiling", "budget"]
 
 
 def build_parser() -> Parser:

@@ -6,14 +6,13 @@ x fault onsets) at losses near the limit, the share that holds says what an esti
 needs that long is worth, and a controller flown on the same realisations is placed against
 it.  Run::
 
-    python -m hyperftc.experiments.budget [--conditions realistic] [--scenario cruise]
+    hyperftc budget [--conditions realistic] [--scenario cruise] [--json]
 
-(about 10 s on two cores for the default table).
+(or ``python -m hyperftc.experiments.budget``; about 20 s on two cores for the default table).
 """
 
 from __future__ import annotations
 
-import argparse
 import sys
 from typing import Mapping, Sequence
 
@@ -92,22 +91,10 @@ def format_budget(share) -> str:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m hyperftc.experiments.budget",
-                                description=__doc__.split("\n\n")[0])
-    p.add_argument("--conditions", default="realistic")
-    p.add_argument("--scenario", default="cruise")
-    p.add_argument("--workers", type=int, default=None)
-    args = p.parse_args(argv)
-    from hyperftc.errors import ConfigError
+    """``python -m hyperftc.experiments.budget [options]``: ``hyperftc budget [options]``."""
+    from hyperftc.cli.main import main as cli
 
-    try:
-        share = identification_budget(scenario=args.scenario, conditions=args.conditions,
-                                      workers=args.workers)
-    except ConfigError as e:
-        print(f"budget: {e}", file=sys.stderr)
-        return 2
-    print(format_budget(share))
-    return 0
+    return cli(["budget", *(sys.argv[1:] if argv is None else argv)])
 
 
 if __name__ == "__main__":  # pragma: no cover
