@@ -66,6 +66,7 @@ def test_refinement_brackets():
     grid = loss_grid("0:0.6:0.05")
     assert bracket(grid, 0.35, 0.01) == [round(0.30 + 0.01 * k, 2) for k in range(11)]
     assert bracket(grid, 0.35, 0.025) == [0.3, 0.325, 0.35, 0.375, 0.4]
+    assert bracket(grid, 0.35, 0.03) == [0.3, 0.33, 0.36, 0.39, 0.4]  # ends on the next grid loss
     assert bracket(grid, None, 0.01) == []
     assert bracket(grid, 0.6, 0.05) == [0.55, 0.6]  # the grid's top: the lattice ends at it
     assert bracket(grid, 0.0, 0.01) == [0.0, 0.01, 0.02, 0.03, 0.04, 0.05]
@@ -73,6 +74,9 @@ def test_refinement_brackets():
     for bad in (-0.01, 0.6, float("nan"), True):
         with pytest.raises(ConfigError, match="refinement step"):
             check_refine(bad)
+    for bad in (0, 101, 2.5, True):
+        with pytest.raises(ConfigError, match="replicates"):
+            check_refine(0.01, bad)
 
 
 def test_compare_and_sweep_cli_refuse_a_bad_refinement(capsys):

@@ -115,7 +115,7 @@ def run(args) -> int:
 
     base = Case(**vehicle_fields(args))
     check_run_count(len(controllers) * grid_size(args.loss), args.max_runs, "sweep", None)
-    check_refine(args.refine)
+    check_refine(args.refine, args.replicates)
     name, duration, losses = check_study(args.scenario, controllers, args.loss, args.onset,
                                          args.duration, args.settle, conditions, args.fault,
                                          base=base)

@@ -8,12 +8,11 @@ it.  Run::
 
     hyperftc budget [--conditions realistic] [--scenario cruise] [--json]
 
-(or ``python -m hyperftc.experiments.budget``; about 20 s on two cores for the default table).
+(about 20 s on two cores for the default table).
 """
 
 from __future__ import annotations
 
-import sys
 from typing import Mapping, Sequence
 
 import numpy as np
@@ -89,13 +88,3 @@ def format_budget(share) -> str:
                                             for v in share.sel(row=row).values))
     return "\n".join(lines)
 
-
-def main(argv=None) -> int:
-    """``python -m hyperftc.experiments.budget [options]``: ``hyperftc budget [options]``."""
-    from hyperftc.cli.main import main as cli
-
-    return cli(["budget", *(sys.argv[1:] if argv is None else argv)])
-
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())

@@ -5,7 +5,8 @@ closed-loop reference model, the paper's L1 design and the redesigned L1); colum
 measured under one set of flight conditions:
 
 * the largest tolerated elevator loss per scenario (the sweep, 0 to 0.6 in steps of 0.05,
-  onset 50 s, each row's bracket then flown at 0.01, the dynamic ceiling's resolution;
+  onset 50 s, then refined by bisection to 0.01, the dynamic ceiling's resolution, a loss
+  counting only when held in each of three sensor-noise realisations;
   ``hyperftc.experiments.sweep``);
 * the time-delay margin at no fault (the nonlinear closed loop, an added delay on both
   channels, ``hyperftc.analysis.margins``), the smaller over the two scenarios;
@@ -65,10 +66,7 @@ class CompareSettings:
             raise ConfigError(f"mc_runs must be a whole number in [0, 100,000], got {self.mc_runs!r}")
         from hyperftc.experiments.sweep import check_refine
 
-        object.__setattr__(self, "refine", check_refine(self.refine))
-        r = self.replicates
-        if isinstance(r, bool) or not isinstance(r, int) or not 1 <= r <= 100:
-            raise ConfigError(f"replicates must be a whole number in [1, 100], got {r!r}")
+        object.__setattr__(self, "refine", check_refine(self.refine, self.replicates))
 
 
 def _margin_settings(settings: CompareSettings):
@@ -339,7 +337,7 @@ def _compare(conditions, controllers, settings, workers, progress, log, store, b
 
 
 def _largest(row: dict) -> float | None:
-    """A sweep row's largest tolerated loss: refined where its bracket was flown."""
+    """A sweep row's largest tolerated loss: the refined one where the sweep refined it."""
     return row.get("max_tolerated_loss_refined", row["max_tolerated_loss"])
 
 

@@ -277,9 +277,12 @@ def _compare_table(table: dict) -> dict:
                      f"({100 * mc['interval'][0]:.0f}-{100 * mc['interval'][1]:.0f} %)",
                      (r.get("tuning") or {}).get("budget", "not tuned")])
     ref = table.get("refine")
-    res = ("losses on the 0.05 grid" if not ref else
-           f"losses to {ref['step']:g}, held in each of {ref['realisations']} sensor-noise "
-           "realisations" if ref["realisations"] > 1 else f"losses to {ref['step']:g}")
+    if not ref:
+        res = "losses on the grid " + str((table.get("settings") or {}).get("losses", ""))
+    elif ref["realisations"] > 1:
+        res = f"losses to {ref['step']:g}, held in each of {ref['realisations']} sensor-noise realisations"
+    else:
+        res = f"losses to {ref['step']:g}"
     return {"caption": f"Every controller on the same cases, {table['conditions']} conditions "
                        f"({res}; {NONE_LOSS}; delay margin none: the run fails with no added "
                        "delay)", "columns": cols, "rows": rows, "dash": "not measured"}

@@ -114,9 +114,7 @@ def run_sweep(scenario: str = "cruise", controllers: Sequence = ("pid", "l1"),
     if not 0 <= onset < duration:
         raise ConfigError(f"fault onset {onset:g} s must be within the run (0 to {duration:g} s)")
     losses = loss_grid(losses)
-    refine = check_refine(refine)
-    if isinstance(replicates, bool) or not isinstance(replicates, int) or not 1 <= replicates <= 100:
-        raise ConfigError(f"replicates must be a whole number in [1, 100], got {replicates!r}")
+    refine = check_refine(refine, replicates)
     controllers = list(controllers)
     names = [_name(c) for c in controllers]
     if len(set(names)) != len(names):
@@ -174,30 +172,34 @@ def run_sweep(scenario: str = "cruise", controllers: Sequence = ("pid", "l1"),
 _f = float_or_nan
 
 
-def check_refine(refine) -> float | None:
-    """``refine`` as a step in (0, 0.5], or None (0 and None: no refinement)."""
-    if refine is None or (not isinstance(refine, bool) and isinstance(refine, (int, float))
-                          and refine == 0):
+def check_refine(refine, replicates: int = 1) -> float | None:
+    """``refine`` as a step in (0, 0.5], or None (0 and None: no refinement); ``replicates``
+    a whole number of noise realisations in [1, 100]."""
+    if isinstance(replicates, bool) or not isinstance(replicates, int) or not 1 <= replicates <= 100:
+        raise ConfigError(f"replicates must be a whole number in [1, 100], got {replicates!r}")
+    if refine is None:
         return None
-    if isinstance(refine, bool) or not isinstance(refine, (int, float)) \
-            or not (math.isfinite(refine) and 0.0 < refine <= 0.5):
+    if isinstance(refine, bool) or not isinstance(refine, (int, float)) or not math.isfinite(refine) \
+            or not 0.0 <= refine <= 0.5:
         raise ConfigError(f"the loss refinement step must be in (0, 0.5], got {refine!r}")
-    return float(refine)
+    return float(refine) if refine > 0 else None
 
 
 def bracket(losses: Sequence[float], best: float | None, step: float) -> list[float]:
     """The fine lattice a refinement searches: from one grid step below ``best`` (the
-    largest tolerated grid loss) to the next grid loss above it, at ``step``; empty when
-    nothing is tolerated.  When ``best`` is the grid's top the lattice ends at it."""
-    grid = sorted(float(n) for n in losses)
+    largest tolerated grid loss) at ``step`` up to, and ending on, the next grid loss above
+    it; empty when nothing is tolerated.  When ``best`` is the grid's top the lattice ends
+    at it."""
     if best is None:
         return []
+    grid = sorted(float(n) for n in losses)
     below = [n for n in grid if n < best - 1e-12]
     above = [n for n in grid if n > best + 1e-12]
     lo = below[-1] if below else best
     hi = above[0] if above else best
-    k = int(round((hi - lo) / step))
-    return [round(lo + i * step, 10) for i in range(k + 1) if lo + i * step <= hi + 1e-9]
+    k = int(math.floor((hi - lo) / step + 1e-9))
+    points = [round(lo + i * step, 10) for i in range(k + 1)]
+    return points if abs(points[-1] - hi) < 1e-9 else points + [round(hi, 10)]
 
 
 def _refine(out, scenario, controllers, names, losses, step, replicates, onset, duration,

@@ -119,12 +119,12 @@ class L1Loop:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ConfigError(f"L1 loop parameter {name} must be positive, got {v!r}")
-        for name in ("compensator_threshold", "compensator_jump"):
-            if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
+        for name in ("compensator_threshold", "compensator_jump"):  # finite: check_fields
+            if getattr(self, name) < 0:
                 raise ConfigError(f"{name} must be >= 0")
-        n = self.compensator_jump_samples
-        if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= 100:
-            raise ConfigError(f"compensator_jump_samples must be a whole number in [1, 100], got {n!r}")
+        if not 1 <= self.compensator_jump_samples <= 100:
+            raise ConfigError("compensator_jump_samples must be a whole number in [1, 100], "
+                              f"got {self.compensator_jump_samples!r}")
         if self.filter_order not in (1, 2):
             raise ConfigError(f"filter_order must be 1 or 2, got {self.filter_order!r}")
         for name in ("sigma_bounds", "omega_bounds"):
@@ -231,12 +231,10 @@ class L1(Controller):
         a = self.thrust_allocation
         if isinstance(a, bool) or not isinstance(a, (int, float)) or not 0.0 <= a <= 1.0:
             raise ConfigError(f"thrust_allocation must be a number in [0, 1], got {a!r}")
-        for name, lo in (("known_latency", 0.0), ("known_scale", None)):
-            v = getattr(self, name)
-            if (isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v)
-                    or (v < 0.0 if lo is not None else v <= 0.0)):
-                raise ConfigError(f"{name} must be a finite number {'>= 0' if lo is not None else '> 0'}"
-                                  f", got {v!r}")
+        if self.known_latency < 0.0:  # both finite numbers: check_fields
+            raise ConfigError(f"known_latency must be >= 0, got {self.known_latency!r}")
+        if self.known_scale <= 0.0:
+            raise ConfigError(f"known_scale must be > 0, got {self.known_scale!r}")
         if self.velocity_compensation == "known":
             raise ConfigError("velocity_compensation='known' is not supported (no phi-loss oracle)")
 
